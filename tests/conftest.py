@@ -1,0 +1,46 @@
+"""Strict test configuration (after optimistix): x64 on, rank promotion raises.
+
+float32 paths are still exercised: tests pass explicit float32 arrays and check that
+results keep their dtype.
+"""
+
+import os
+
+import jax
+import numpy as np
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_numpy_rank_promotion", "raise")
+# Persistent compilation cache: JAX compiles slowly on the 2-core CI machine.
+jax.config.update(
+    "jax_compilation_cache_dir",
+    os.path.join(os.path.expanduser("~"), ".cache", "jaxgrasp-tests-jax"),
+)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def menagerie_root() -> str | None:
+    root = os.environ.get("MENAGERIE_ROOT")
+    if root and os.path.isdir(root):
+        return root
+    here = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "menagerie")
+    return here if os.path.isdir(here) else None
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _menagerie_env():
+    root = menagerie_root()
+    if root is not None:
+        os.environ["MENAGERIE_ROOT"] = os.path.abspath(root)
+    yield
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(0)
+
+
+@pytest.fixture
+def key():
+    return jax.random.key(0)
