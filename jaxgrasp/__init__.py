@@ -24,5 +24,18 @@ from .kinematics import body_jacobian as body_jacobian
 from .kinematics import joint_torques as joint_torques
 
 # --- grasp theory (contact.py, grasp.py, analysis.py) ---
+from .contact import CONTACT_MODELS as CONTACT_MODELS
+from .contact import contact_dim as contact_dim
+from .contact import wrench_basis as wrench_basis
+from .contact import contact_frames as contact_frames
+from .contact import in_friction_cone as in_friction_cone
+from .contact import friction_lmi as friction_lmi
+from .contact import friction_cone_eigenvalues as friction_cone_eigenvalues
+from .contact import linearized_cone as linearized_cone
+from .grasp import grasp_matrix as grasp_matrix
+from .grasp import grasp_matrix_from_frames as grasp_matrix_from_frames
+from .grasp import contact_forces_to_wrench as contact_forces_to_wrench
+from .grasp import hand_jacobian as hand_jacobian
+from .grasp import hand_jacobian_from_point_jacobians as hand_jacobian_from_point_jacobians
 
 # --- smooth force-closure metric (metrics.py) ---
