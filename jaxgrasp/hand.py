@@ -381,9 +381,9 @@ def hand_from_mujoco(model: Any, *, name: str = "hand", source: str = "MjModel")
             f"{source}: the MJCF has no joints; a hand needs hinge or slide joints"
         )
     for j in range(m.njnt):
-        t = m.jnt_type[j]
-        if t in (jt.mjJNT_FREE, jt.mjJNT_BALL):
-            kind = "free" if t == jt.mjJNT_FREE else "ball"
+        t = int(m.jnt_type[j])
+        if t in (int(jt.mjJNT_FREE), int(jt.mjJNT_BALL)):
+            kind = "free" if t == int(jt.mjJNT_FREE) else "ball"
             raise HandSpecError(
                 f"{source}: joint {nm(obj.mjOBJ_JOINT, j, 'joint')!r} (body "
                 f"{nm(obj.mjOBJ_BODY, int(m.jnt_bodyid[j]), 'body')!r}) is a {kind} joint; "
@@ -416,7 +416,7 @@ def hand_from_mujoco(model: Any, *, name: str = "hand", source: str = "MjModel")
         w = np.array(d.xaxis[j], dtype=np.float64)
         w /= np.linalg.norm(w)
         a = np.array(d.xanchor[j], dtype=np.float64)
-        if m.jnt_type[j] == jt.mjJNT_HINGE:
+        if int(m.jnt_type[j]) == int(jt.mjJNT_HINGE):
             twists.append(np.concatenate([-np.cross(w, a), w]))
             anchors.append(a)
             types.append("hinge")

@@ -100,7 +100,7 @@ def _joint_exp(hand: HandModel, j: int, theta: jax.Array) -> _Frame:
         one_c = 1.0 - jnp.cos(theta)
         eye = jnp.eye(3, dtype=theta.dtype)
         # Rodrigues: R = I + sin θ K + (1 - cos θ) K², unit axis w.
-        R = eye[:, :, None] + K[:, :, None] * s + K2[:, :, None] * one_c
+        R = eye[:, :, None] + K[:, :, None] * s[None, None] + K2[:, :, None] * one_c[None, None]
         # Rotation about the line through a: p = a - R a = -(sin θ K a + (1-cos θ) K² a).
         p = -(jnp.outer(K @ a, s) + jnp.outer(K2 @ a, one_c))
         return R, p
