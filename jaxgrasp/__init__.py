@@ -22,6 +22,12 @@ from .kinematics import point_jacobian as point_jacobian
 from .kinematics import spatial_jacobian as spatial_jacobian
 from .kinematics import body_jacobian as body_jacobian
 from .kinematics import joint_torques as joint_torques
+from .kinematics import site_poses as site_poses
+from .kinematics import contact_jacobians as contact_jacobians
+from .ik import IKResult as IKResult
+from .ik import solve_ik as solve_ik
+from .dh import dh_forward as dh_forward
+from .dh import hand_from_dh as hand_from_dh
 
 # --- grasp theory (contact.py, grasp.py, analysis.py) ---
 from .contact import CONTACT_MODELS as CONTACT_MODELS
@@ -37,5 +43,10 @@ from .grasp import grasp_matrix_from_frames as grasp_matrix_from_frames
 from .grasp import contact_forces_to_wrench as contact_forces_to_wrench
 from .grasp import hand_jacobian as hand_jacobian
 from .grasp import hand_jacobian_from_point_jacobians as hand_jacobian_from_point_jacobians
+from . import analysis as analysis
+from .analysis import is_force_closure as is_force_closure
+from .analysis import internal_force_margin as internal_force_margin
+from .analysis import is_form_closure as is_form_closure
+from .analysis import ferrari_canny as ferrari_canny
 
 # --- smooth force-closure metric (metrics.py) ---
