@@ -134,7 +134,9 @@ def _safe_normalize(v: jnp.ndarray, fallback: np.ndarray) -> jnp.ndarray:
     ok = sq > eps * eps
     safe_sq = jnp.where(ok, sq, 1.0)
     unit = v / jnp.sqrt(safe_sq)
-    return jnp.where(ok, unit, jnp.broadcast_to(jnp.asarray(fallback, v.dtype), v.shape))
+    return jnp.where(
+        ok, unit, jnp.broadcast_to(jnp.asarray(fallback, v.dtype), v.shape)
+    )
 
 
 def _frisvad_tangents(n: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:

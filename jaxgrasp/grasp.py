@@ -208,6 +208,8 @@ def hand_jacobian(
     points_world = jnp.asarray(points_world)
     bodies = tuple(bodies)
     if points_world.ndim < 2 or points_world.shape[-2] != len(bodies):
-        raise ValueError(f"{len(bodies)} bodies for points of shape {points_world.shape}")
+        raise ValueError(
+            f"{len(bodies)} bodies for points of shape {points_world.shape}"
+        )
     _, J = contact_jacobians(hand, q, bodies, points_world, T_world_root=T_world_root)
     return hand_jacobian_from_point_jacobians(J, normals_world, model)

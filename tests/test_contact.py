@@ -45,10 +45,14 @@ def test_contact_frames_orthonormal_and_batched(batch, rng):
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=ORTHO_TOL)
     np.testing.assert_allclose(R[..., :, 2], _unit(nrm), atol=ORTHO_TOL, err_msg="z")
     np.testing.assert_allclose(T[..., :3, 3], pts, err_msg="origin")
-    np.testing.assert_array_equal(T[..., 3, :], np.broadcast_to([0, 0, 0, 1.0], batch + (4, 4)))
+    np.testing.assert_array_equal(
+        T[..., 3, :], np.broadcast_to([0, 0, 0, 1.0], batch + (4, 4))
+    )
     # batched equals a loop of single calls
     flat_p, flat_n = pts.reshape(-1, 3), nrm.reshape(-1, 3)
-    loop = np.stack([np.asarray(jg.contact_frames(p, n)) for p, n in zip(flat_p, flat_n)])
+    loop = np.stack(
+        [np.asarray(jg.contact_frames(p, n)) for p, n in zip(flat_p, flat_n)]
+    )
     np.testing.assert_allclose(T.reshape(-1, 4, 4), loop, atol=1e-15)
 
 
@@ -123,7 +127,8 @@ def test_in_friction_cone():
         jg.in_friction_cone(fs, mu, "soft_finger", gamma=0.1), [True, False]
     )
     np.testing.assert_array_equal(
-        jg.in_friction_cone(np.array([[1.0], [-1.0]]), None, "frictionless"), [True, False]
+        jg.in_friction_cone(np.array([[1.0], [-1.0]]), None, "frictionless"),
+        [True, False],
     )
     with pytest.raises(ValueError, match="gamma"):
         jg.in_friction_cone(fs, mu, "soft_finger")
@@ -155,7 +160,9 @@ def test_friction_lmi_eigenvalues_and_membership(model, rng):
 
 
 def test_friction_cone_eigenvalues_gradient_at_axis():
-    g = jax.grad(lambda f: jnp.sum(jg.friction_cone_eigenvalues(f, 0.5, "soft_finger", 0.1)))
+    g = jax.grad(
+        lambda f: jnp.sum(jg.friction_cone_eigenvalues(f, 0.5, "soft_finger", 0.1))
+    )
     out = g(jnp.array([0.0, 0.0, 1.0, 0.0]))
     assert np.all(np.isfinite(out))
 

@@ -58,7 +58,9 @@ def test_notes_two_contact_example():
     assert np.linalg.matrix_rank(G) == 5
     # squeezing is an internal force: f1 = f2 = (0, 0, 1)
     f = np.array([0, 0, 1.0, 0, 0, 1.0])
-    np.testing.assert_allclose(np.asarray(jg.contact_forces_to_wrench(G, f)), 0, atol=G_TOL)
+    np.testing.assert_allclose(
+        np.asarray(jg.contact_forces_to_wrench(G, f)), 0, atol=G_TOL
+    )
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -120,7 +122,9 @@ def test_grasp_matrix_batched_equals_loop(batch, rng):
     assert G.shape == batch + (6, 9)
     loop = [
         np.asarray(jg.grasp_matrix(pp, nn, center=cc, char_length=2.0))
-        for pp, nn, cc in zip(p.reshape(-1, 3, 3), n.reshape(-1, 3, 3), c.reshape(-1, 3))
+        for pp, nn, cc in zip(
+            p.reshape(-1, 3, 3), n.reshape(-1, 3, 3), c.reshape(-1, 3)
+        )
     ]
     np.testing.assert_allclose(G.reshape(-1, 6, 9), np.stack(loop), atol=1e-15)
     G32 = jg.grasp_matrix(p.astype(np.float32), n.astype(np.float32))
@@ -130,7 +134,10 @@ def test_grasp_matrix_batched_equals_loop(batch, rng):
 def test_grasp_matrix_gradients(rng):
     p, n = rng.normal(size=(2, 3)), rng.normal(size=(2, 3))
     check_grads(
-        lambda p, n: jg.grasp_matrix(p, n, "soft_finger"), (p, n), order=1, modes=("rev",)
+        lambda p, n: jg.grasp_matrix(p, n, "soft_finger"),
+        (p, n),
+        order=1,
+        modes=("rev",),
     )
     # coincident contacts and a zero normal: finite gradients
     g = jax.grad(lambda p, n: jnp.sum(jg.grasp_matrix(p, n) ** 2), argnums=(0, 1))(
@@ -139,7 +146,7 @@ def test_grasp_matrix_gradients(rng):
     assert all(np.all(np.isfinite(x)) for x in g)
 
 
-# --- hand Jacobian ---------------------------------------------------------------------
+# --- hand Jacobian --------------------------------------------------------------------
 
 
 def _mock_chain_points(theta, local_points):
@@ -250,7 +257,7 @@ def test_hand_jacobian_per_finger_allegro(allegro, rng):
             T = np.asarray(jg.forward_kinematics(hand, q))[idx]
             return np.einsum("kij,kj->ki", T[:, :3, :3], local) + T[:, :3, 3]
 
-        v = (world_points(qs[s] + FD_STEP * qdot) - world_points(qs[s] - FD_STEP * qdot))
+        v = world_points(qs[s] + FD_STEP * qdot) - world_points(qs[s] - FD_STEP * qdot)
         v /= 2 * FD_STEP
         R = np.asarray(jg.contact_frames(pts[s], nrm[s]))[:, :3, :3]
         expect = np.einsum("kji,kj->ki", R, v).reshape(-1)
