@@ -50,3 +50,7 @@ from .analysis import is_form_closure as is_form_closure
 from .analysis import ferrari_canny as ferrari_canny
 
 # --- smooth force-closure metric (metrics.py) ---
+from .metrics import force_closure_metric as force_closure_metric
+from .metrics import smooth_internal_margin as smooth_internal_margin
+from .metrics import onto_quality as onto_quality
+from .metrics import dexgraspnet_fc_energy as dexgraspnet_fc_energy

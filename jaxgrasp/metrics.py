@@ -1,0 +1,515 @@
+"""Smooth log-barrier force-closure metric (theory.md 2.2, 2.2.4) and a baseline.
+
+See :func:`force_closure_metric` for the design and its defence.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .contact import contact_dim
+from .grasp import grasp_matrix_from_frames
+
+__all__ = [
+    "force_closure_metric",
+    "smooth_internal_margin",
+    "onto_quality",
+    "dexgraspnet_fc_energy",
+]
+
+
+class _Config(NamedTuple):
+    """Static configuration of the inner barrier solve (hashable)."""
+
+    model: str
+    kappa: float
+    eps: float
+    eps0: float
+    n_stages: int
+    steps_per_stage: int
+    n_final: int
+
+
+# --------------------------------------------------------------------------------------
+# Geometry shared by the inner problem and the onto term
+# --------------------------------------------------------------------------------------
+
+
+def _safe_unit(v):
+    """v / |v| along the last axis, e_z where |v| ~ 0 (double-where: finite gradients)."""
+    tiny = jnp.finfo(v.dtype).eps
+    sq = jnp.sum(v * v, axis=-1, keepdims=True)
+    ok = sq > tiny * tiny
+    unit = v / jnp.sqrt(jnp.where(ok, sq, 1.0))
+    ez = jnp.zeros_like(v).at[..., 2].set(1.0)
+    return jnp.where(ok, unit, ez)
+
+
+def _reference(points):
+    """Default torque reference: centroid ``c`` of the contacts and their RMS radius ``L``.
+
+    With these, the metric is invariant to translating, rotating and uniformly scaling
+    the contact set (and to the object frame's origin). ``L`` is floored at a tiny
+    multiple of the point scale so that coincident contacts stay finite and well scaled.
+    """
+    c = jnp.mean(points, axis=-2)
+    d2 = jnp.mean(jnp.sum((points - c[..., None, :]) ** 2, axis=-1), axis=-1)
+    scale2 = jnp.mean(jnp.sum(points * points, axis=-1), axis=-1)
+    # Floor: 1e-3 of the points' distance from the origin (and a tiny absolute term):
+    # only contact sets whose spread is below that see it.
+    L = jnp.sqrt(d2 + 1e-6 * scale2 + 1e-12)
+    return c, L
+
+
+def _object_frame_grasp_matrix(points, center, L):
+    """``G`` (6, 3K) acting on forces given in *object-frame* coordinates.
+
+    This is :func:`jaxgrasp.grasp.grasp_matrix_from_frames` with identity contact
+    rotations. Working in object-frame force coordinates makes the metric independent of
+    the tangent frame: no hairy-ball pole in the gradient with respect to the normals.
+    """
+    K = points.shape[-2]
+    T = jnp.broadcast_to(jnp.eye(4, dtype=points.dtype), (K, 4, 4))
+    T = T.at[:, :3, 3].set(points)
+    return grasp_matrix_from_frames(T, "point_friction", center=center, char_length=L)
+
+
+def _unpack(x, K, model):
+    """Split the inner variables x into (contact coordinates, t, s)."""
+    m = contact_dim(model)
+    return x[: K * m].reshape(K, m), x[K * m], x[K * m + 1]
+
+
+def _forces(c, n, model):
+    """Object-frame forces F (K, 3) and torsions tau (K,) from contact coordinates."""
+    if model == "frictionless":
+        return c[:, 0:1] * n, jnp.zeros_like(c[:, 0])
+    if model == "point_friction":
+        return c, jnp.zeros_like(c[:, 0])
+    return c[:, :3], c[:, 3]
+
+
+def _wrench(c, points, n, center, L, model):
+    F, tau = _forces(c, n, model)
+    G = _object_frame_grasp_matrix(points, center, L)
+    w = G @ F.reshape(-1)
+    return w.at[3:].add(jnp.sum(tau[:, None] * n, axis=0) / L)
+
+
+def _normal_sum(c, n, model):
+    F, _ = _forces(c, n, model)
+    return jnp.sum(F * n)
+
+
+def _barrier_args(x, theta, cfg):
+    """(a_j, b_j^2) pairs of the cone blocks: block j is a_j > |b_j|, barrier log(a^2-b^2).
+
+    point_friction: a = mu f_n - t, b = tangential force (Coulomb cone shifted by t);
+    soft_finger adds a = gamma (f_n - t), b = tau (torsion: |tau| / gamma <= f_n - t);
+    the virtual-wrench block is a = s, b = w;
+    frictionless blocks are half-lines f_n - t > 0, written as a = f_n - t, b = 0 (their
+    barrier log(a^2) = 2 log a counts twice, see ``_degree``).
+    """
+    points, normals, mu, gamma = theta
+    K = points.shape[0]
+    n = _safe_unit(normals)
+    c, t, s = _unpack(x, K, cfg.model)
+    center, L = _reference(points)
+    F, tau = _forces(c, n, cfg.model)
+    fn = jnp.sum(F * n, axis=-1)
+    ft = F - fn[:, None] * n
+    zero = jnp.zeros_like(fn)
+    if cfg.model == "frictionless":
+        a, b2 = [fn - t], [zero]
+    else:
+        a, b2 = [mu * fn - t], [jnp.sum(ft * ft, axis=-1)]
+        if cfg.model == "soft_finger":
+            a.append(gamma * (fn - t))
+            b2.append(tau * tau)
+    w = _wrench(c, points, n, center, L, cfg.model)
+    a.append(s[None])
+    b2.append(jnp.sum(w * w)[None])
+    return jnp.concatenate(a), jnp.concatenate(b2)
+
+
+def _degree(K, model):
+    """Barrier parameter nu (sum of the blocks' degrees): duality gap is nu * eps."""
+    per = {"frictionless": 1, "point_friction": 2, "soft_finger": 4}[model]
+    return per * K + 2
+
+
+def _in_domain(x, theta, cfg):
+    a, b2 = _barrier_args(x, theta, cfg)
+    return jnp.all(a > 0.0) & jnp.all(a * a - b2 > 0.0)
+
+
+def _psi(x, theta, eps, cfg):
+    """Convex objective minimised by Newton: -(t - kappa s)/eps - barrier."""
+    K = theta[0].shape[0]
+    _, t, s = _unpack(x, K, cfg.model)
+    a, b2 = _barrier_args(x, theta, cfg)
+    ok = (a > 0.0) & (a * a - b2 > 0.0)
+    q = jnp.where(ok, a * a - b2, 1.0)
+    barrier = jnp.sum(jnp.log(q))
+    val = -(t - cfg.kappa * s) / eps - barrier
+    return jnp.where(jnp.all(ok), val, jnp.inf)
+
+
+def _constraint_vector(x, theta, cfg):
+    """``a`` with ``a . x = sum of normal forces`` (the normalisation, linear in x)."""
+    return jax.grad(lambda y: _normal_sum(_unpack(y, theta[0].shape[0], cfg.model)[0],
+                                          _safe_unit(theta[1]), cfg.model))(x)
+
+
+def _kkt_solve(H, a, rhs):
+    n = H.shape[0]
+    Kmat = jnp.zeros((n + 1, n + 1), H.dtype)
+    Kmat = Kmat.at[:n, :n].set(H).at[:n, n].set(a).at[n, :n].set(a)
+    sol = jnp.linalg.solve(Kmat, jnp.concatenate([rhs, jnp.zeros((1,), H.dtype)]))
+    return sol[:n], sol[n]
+
+
+def _initial_point(theta, cfg):
+    points, normals, mu, gamma = theta
+    K = points.shape[0]
+    n = _safe_unit(normals)
+    dtype = points.dtype
+    if cfg.model == "frictionless":
+        c = jnp.full((K, 1), 1.0 / K, dtype)
+    elif cfg.model == "point_friction":
+        c = n / K
+    else:
+        c = jnp.concatenate([n / K, jnp.zeros((K, 1), dtype)], axis=-1)
+    coef = 1.0 if cfg.model == "frictionless" else jnp.minimum(mu, 1.0)
+    t = coef / K - 1.0
+    center, L = _reference(points)
+    w = _wrench(c, points, n, center, L, cfg.model)
+    s = jnp.sqrt(jnp.sum(w * w)) + 1.0
+    return jnp.concatenate([c.reshape(-1), jnp.stack([t, s]).astype(dtype)])
+
+
+def _newton_step(x, theta, eps, cfg):
+    """One damped (Nesterov) Newton step on psi restricted to a.x = 1.
+
+    The step length 1/(1+lambda), lambda the Newton decrement, keeps the iterate inside
+    the Dikin ellipsoid of the self-concordant barrier, hence strictly feasible, without
+    a line search (branch-free, fixed cost). A numerical guard keeps x if it would not be.
+    """
+    a = _constraint_vector(x, theta, cfg)
+    g = jax.grad(_psi)(x, theta, eps, cfg)
+    H = jax.hessian(_psi)(x, theta, eps, cfg)
+    dx, _ = _kkt_solve(H, a, -g)
+    lam = jnp.sqrt(jnp.maximum(dx @ (H @ dx), 0.0))
+    x_new = x + dx / (1.0 + lam)
+    ok = _in_domain(x_new, theta, cfg) & jnp.all(jnp.isfinite(x_new))
+    return jnp.where(ok, x_new, x)
+
+
+def _solve(theta, cfg):
+    """Central-path point x(eps) by a fixed path-following schedule (no autodiff)."""
+    x = _initial_point(theta, cfg)
+    dtype = x.dtype
+    ratio = (cfg.eps / cfg.eps0) ** (1.0 / max(cfg.n_stages - 1, 1))
+    epss = [cfg.eps0 * ratio**k for k in range(cfg.n_stages)]
+    sched = [e for e in epss for _ in range(cfg.steps_per_stage)]
+    sched += [cfg.eps] * cfg.n_final
+    sched = jnp.asarray(sched, dtype)
+
+    def body(x, eps):
+        return _newton_step(x, theta, eps, cfg), None
+
+    x, _ = jax.lax.scan(body, x, sched)
+    return x
+
+
+def _margin_from_x(x, theta, cfg):
+    K = theta[0].shape[0]
+    _, t, s = _unpack(x, K, cfg.model)
+    # Centre of the duality-gap bracket [c.x, c.x + nu eps] that contains the exact value.
+    return t - cfg.kappa * s + 0.5 * _degree(K, cfg.model) * cfg.eps
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(1,))
+def _margin(theta, cfg):
+    x = _solve(jax.lax.stop_gradient(theta), cfg)
+    return _margin_from_x(x, theta, cfg)
+
+
+def _margin_fwd(theta, cfg):
+    x = _solve(theta, cfg)
+    return _margin_from_x(x, theta, cfg), (x, theta)
+
+
+def _margin_bwd(cfg, res, ybar):
+    """Implicit differentiation of the central-path point x(eps; theta).
+
+    KKT of min psi(x; theta) s.t. a(theta).x = 1:  r(x, nu; theta) = 0 with
+    r = (grad psi + nu a, a.x - 1). Output y = c.x (c = e_t - kappa e_s, no theta).
+    dy/dtheta = -(u, eta)^T dr/dtheta where [H a; a^T 0](u, eta) = (c, 0).
+    """
+    x, theta = res
+    eps = cfg.eps
+    H = jax.hessian(_psi)(x, theta, eps, cfg)
+    a = _constraint_vector(x, theta, cfg)
+    g = jax.grad(_psi)(x, theta, eps, cfg)
+    nu = -(a @ g) / (a @ a)
+    K = theta[0].shape[0]
+    cvec = jnp.zeros_like(x)
+    cvec = cvec.at[-2].set(1.0).at[-1].set(-cfg.kappa)
+    u, eta = _kkt_solve(H, a, cvec)
+    u, eta, nu = jax.lax.stop_gradient((u, eta, nu))
+    del K
+
+    def lagrangian_dot(th):
+        gx = jax.grad(_psi)(x, th, eps, cfg)
+        ax = _constraint_vector(x, th, cfg)
+        return u @ (gx + nu * ax) + eta * (ax @ x)
+
+    gtheta = jax.grad(lagrangian_dot)(theta)
+    gtheta = jax.tree_util.tree_map(lambda gg: -ybar * gg, gtheta)
+    return (gtheta,)
+
+
+_margin.defvjp(_margin_fwd, _margin_bwd)
+
+
+# --------------------------------------------------------------------------------------
+# The onto term
+# --------------------------------------------------------------------------------------
+
+
+def _model_grasp_matrix(points, normals, model):
+    """Grasp matrix of the model (6, K m) in object-frame coordinates, default reference."""
+    n = _safe_unit(normals)
+    center, L = _reference(points)
+    G = _object_frame_grasp_matrix(points, center, L)  # (6, 3K)
+    K = points.shape[0]
+    if model == "frictionless":
+        G = jnp.einsum("wkj,kj->wk", G.reshape(6, K, 3), n)
+    elif model == "soft_finger":
+        torsion = jnp.concatenate([jnp.zeros((3, K), G.dtype), n.T / L], axis=0)
+        G = jnp.concatenate([G, torsion], axis=1)
+    return G
+
+
+def _onto_quality(points, normals, model, delta):
+    """Smooth lower bound of lambda_min(G G^T / K), shifted to be <= 0 when G is not onto.
+
+    ``q = 1 / tr((G G^T / K + delta I)^-1) - delta``. The harmonic-mean form satisfies
+    ``(lambda_min + delta) / 6 <= q + delta <= lambda_min + delta``, so q <= 0 whenever G
+    is rank deficient and q > 0 once lambda_min > 5 delta. Unlike lambda_min from an
+    eigendecomposition it is smooth where eigenvalues repeat (coincident contacts give a
+    triple zero eigenvalue), and delta keeps the inverse and its gradient finite.
+    """
+    G = _model_grasp_matrix(points, normals, model)
+    K = points.shape[0]
+    S = G @ G.T / K + delta * jnp.eye(6, dtype=G.dtype)
+    return 1.0 / jnp.trace(jnp.linalg.inv(S)) - delta
+
+
+def _smoothstep(x):
+    """C^1 step: 0 for x <= 0, 1 for x >= 1, 3x^2 - 2x^3 between."""
+    x = jnp.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _combine(V, q, ref, tau):
+    """Metric from the smooth margin V and the onto quality q (see force_closure_metric).
+
+    ``M = V (1 - w (1 - h))`` with ``h = q / (q + ref)`` (< 1; <= 0 iff G is not onto)
+    and ``w = smoothstep(V / (tau h))`` rising from 0 at V = 0 to 1 at V = tau h. So
+    M = V exactly where V <= 0, M = V h where V >= tau h, and in between a C^1 blend
+    whose factor stays in [h, 1]. Where h <= 0 the blend degenerates to the switch
+    ``M = V h`` for V > 0 (continuous, <= 0): a non-onto G is never judged closure.
+    """
+    h = q / (q + ref)
+    width = tau * jnp.maximum(h, 0.0)
+    pos = width > 0.0
+    r = jnp.where(pos, V / jnp.where(pos, width, 1.0), jnp.where(V > 0.0, 1.0, 0.0))
+    w = _smoothstep(r)
+    return V * (1.0 - w * (1.0 - h))
+
+
+# --------------------------------------------------------------------------------------
+# Public API
+# --------------------------------------------------------------------------------------
+
+
+def _prepare(points, normals, mu, gamma, model):
+    points = jnp.asarray(points)
+    normals = jnp.asarray(normals)
+    dtype = jnp.result_type(points, normals)
+    if not jnp.issubdtype(dtype, jnp.floating):
+        dtype = jnp.result_type(float)
+    shape = jnp.broadcast_shapes(points.shape, normals.shape)
+    if len(shape) < 2 or shape[-1] != 3:
+        raise ValueError(f"points/normals must be (..., K, 3), got {shape}")
+    contact_dim(model)  # validates the model name
+    if model == "soft_finger" and gamma is None:
+        raise ValueError("model='soft_finger' needs the torsion coefficient gamma")
+    batch = shape[:-2]
+    mu = jnp.broadcast_to(jnp.asarray(mu, dtype), batch)
+    gamma = jnp.broadcast_to(jnp.asarray(1.0 if gamma is None else gamma, dtype), batch)
+    points = jnp.broadcast_to(points.astype(dtype), shape)
+    normals = jnp.broadcast_to(normals.astype(dtype), shape)
+    return points, normals, mu, gamma, batch
+
+
+def _batched(fun, points, normals, mu, gamma, batch):
+    K = points.shape[-2]
+    flat = (
+        points.reshape(-1, K, 3),
+        normals.reshape(-1, K, 3),
+        mu.reshape(-1),
+        gamma.reshape(-1),
+    )
+    return jax.vmap(fun)(*flat).reshape(batch)
+
+
+def smooth_internal_margin(
+    points, normals, mu, *, model="point_friction", gamma=None, kappa=10.0, eps=1e-4,
+    n_stages=12, steps_per_stage=3, n_final=8,
+):
+    """Smooth internal-force margin ``V`` (...,): the barrier part of the metric.
+
+    ``V ~ max_{sum_i f_in = 1} min_i lambda_min(P_i(f)) - kappa |G f|`` (see
+    :func:`force_closure_metric`), computed on the central path of its log-barrier
+    problem with parameter ``eps``; accurate to ``nu eps / 2`` (``nu = 2K + 2``).
+    """
+    points, normals, mu, gamma, batch = _prepare(points, normals, mu, gamma, model)
+    cfg = _Config(model, float(kappa), float(eps), 1.0, int(n_stages),
+                  int(steps_per_stage), int(n_final))
+
+    def one(p, n, m, g):
+        return _margin((p, n, m, g), cfg)
+
+    return _batched(one, points, normals, mu, gamma, batch)
+
+
+def onto_quality(points, normals, *, model="point_friction", delta=1e-6):
+    """Smooth ontoness ``q`` (...,) of G: ``1/tr((G G^T/K + delta I)^-1) - delta``.
+
+    ``q <= 0`` whenever G is rank deficient; ``q ~ lambda_min(G G^T / K)`` otherwise
+    (within a factor 6). Torques about the contacts' centroid, divided by their RMS radius.
+    """
+    points, normals, mu, gamma, batch = _prepare(points, normals, 1.0, 1.0, model)
+
+    def one(p, n, m, g):
+        del m, g
+        return _onto_quality(p, n, model, delta)
+
+    return _batched(one, points, normals, mu, gamma, batch)
+
+
+def force_closure_metric(
+    points, normals, mu, *, model="point_friction", gamma=None, kappa=10.0, eps=1e-4,
+    onto_delta=1e-6, onto_ref=1.0, blend=1e-2, n_stages=12, steps_per_stage=3,
+    n_final=8,
+):
+    """Smooth log-barrier force-closure metric; positive exactly when judged closure.
+
+    Batched over leading axes, differentiable (custom VJP), NaN-free.
+
+    Design. Force closure <=> G is onto and there is a strictly internal force
+    (theory.md 2.2). The metric has one term for each, ``M = combine(V, q)``:
+
+    * ``V``, the internal-force margin, is the log-barrier (theory.md 2.2.4) solution
+      of the phase-1 problem
+
+          V* = max_{f, t, s}  t - kappa s
+               s.t.  P_i(f) - t I  >= 0     (every contact's LMI block, shifted by t)
+                     |G f| <= s,  sum_i f_in = 1,
+
+      i.e. the largest eigenvalue margin ``min_i (mu f_in - |f_it|)`` of a force with
+      unit total normal force, less kappa times the net wrench it leaves. Without the
+      slack ``s`` the problem is the exact margin t* (``G f = 0``), but that is
+      infeasible, t* = -inf, for e.g. coincident or all-parallel contacts; the slack
+      makes it feasible everywhere, so V is finite and has a gradient toward closure
+      far from it. It is an *exact* penalty: V* = t* whenever kappa exceeds the
+      multiplier of ``G f = 0`` (kappa = 10 reproduces the exact verdict on >99% of
+      random grasps, see experiments/fc_agreement.py). The barrier problem
+      ``min -(t - kappa s)/eps - sum_i log det(P_i - t I) - log(s^2 - |G f|^2)``
+      (``log det`` of the 2x2 friction block is ``log((mu f_n - t)^2 - |f_t|^2)``) is
+      solved by path following: eps from 1 down to ``eps`` in ``n_stages`` geometric
+      stages of ``steps_per_stage`` damped Newton steps, then ``n_final`` more, all a
+      fixed, branch-free count. We return ``t - kappa s + nu eps / 2``: on the central
+      path the duality gap is exactly ``nu eps`` (nu the barrier parameter), so this is
+      within ``nu eps / 2`` of V*. (Returning the barrier *value* instead, as the
+      envelope theorem would favour, is biased by ``eps sum log(slack)``, about 1e-2
+      here, and this bias varies across grasps, spoiling the sign.)
+    * ``q`` (:func:`onto_quality`) is a smooth lower bound of ``lambda_min(G G^T / K)``
+      that is <= 0 when G is not onto. V alone cannot see ontoness: three collinear
+      contacts squeezing have V > 0 but cannot resist a torque about their line.
+    * ``combine``: ``M = V`` where ``V <= 0`` (no onto influence far from closure,
+      where its gradient would pull toward degenerate grasps), ``M = V h`` with
+      ``h = q / (q + onto_ref)`` where ``V >= blend h``, and a C^1 blend in between.
+      The product mirrors the bound ``eps_FC >~ t* sigma_min(G)`` (perturbing an
+      internal force to resist a wrench w costs ``|G^+ w| <= |w| / sigma_min``) and
+      ranks grasps much better than V alone (Spearman with Ferrari-Canny L1: ~0.9 vs
+      ~0.8 in the study). Its sign is the verdict: positive iff V > 0 and q > 0.
+
+    Coordinates. Forces are taken in *object-frame* coordinates (the grasp matrix of
+    :func:`jaxgrasp.grasp.grasp_matrix_from_frames` with identity rotations); the
+    cones depend on the normal only, so no tangent frame (with its unavoidable
+    hairy-ball pole) enters the metric or its gradient. Torques are about the contacts'
+    centroid, divided by their RMS distance from it, so M is invariant to rigid motions
+    and scaling of the contact set. Zero normals are replaced by e_z (finite, meaningless).
+
+    Gradients. The custom VJP differentiates the central-path point by the implicit
+    function theorem on the KKT system (one (n+1)x(n+1) solve and a mixed second
+    derivative), never through the Newton iterations; the onto term is ordinary autodiff.
+    First order only: ``jax.test_util.check_grads(..., order=1, modes=("rev",))``.
+
+    Args:
+      points: (..., K, 3) contact points, object frame.
+      normals: (..., K, 3) inward normals (into the object), any positive length.
+      mu: friction coefficient, scalar or (...).
+      model: "point_friction" (default), "soft_finger" or "frictionless" (static).
+      gamma: torsion coefficient (a length) for soft_finger, scalar or (...).
+      kappa: penalty on the net wrench of the internal force (exact-penalty weight).
+      eps: final barrier parameter; smaller is closer to the exact margin, less smooth.
+      onto_delta, onto_ref: regulariser and scale of the onto term.
+      blend: width (in units of h) of the C^1 blend between ``V`` and ``V h``.
+      n_stages, steps_per_stage, n_final: the fixed Newton schedule.
+
+    Returns:
+      (...,) metric, dtype of the inputs; > 0 iff judged force closure.
+    """
+    points, normals, mu, gamma, batch = _prepare(points, normals, mu, gamma, model)
+    cfg = _Config(model, float(kappa), float(eps), 1.0, int(n_stages),
+                  int(steps_per_stage), int(n_final))
+
+    def one(p, n, m, g):
+        V = _margin((p, n, m, g), cfg)
+        q = _onto_quality(p, n, model, onto_delta)
+        return _combine(V, q, onto_ref, blend)
+
+    return _batched(one, points, normals, mu, gamma, batch)
+
+
+def dexgraspnet_fc_energy(points, normals):
+    """Baseline: DexGraspNet's force-closure energy ``E_fc = |G n|^2`` (...,); lower better.
+
+    The squared norm of the net object wrench of unit normal forces (no friction, no
+    cone): ``G`` the point-contact grasp matrix in object-frame coordinates, torques
+    about the object origin, unscaled, ``n`` the stacked unit normals (Wang et al., 2023,
+    "DexGraspNet", Eq. for E_fc). Provided for comparison: it is zero for many grasps
+    that are not force closure (e.g. two antipodal contacts without friction) and has no
+    sign verdict.
+    """
+    points, normals, _, _, batch = _prepare(points, normals, 1.0, None, "point_friction")
+
+    def one(p, n, m, g):
+        del m, g
+        K = p.shape[0]
+        T = jnp.broadcast_to(jnp.eye(4, dtype=p.dtype), (K, 4, 4)).at[:, :3, 3].set(p)
+        G = grasp_matrix_from_frames(T, "point_friction")
+        w = G @ _safe_unit(n).reshape(-1)
+        return jnp.sum(w * w)
+
+    return _batched(one, points, normals, jnp.ones(batch, points.dtype),
+                    jnp.ones(batch, points.dtype), batch)
