@@ -162,7 +162,10 @@ class _Batch:
         if char_length is not None:
             self.L = np.broadcast_to(np.asarray(char_length, float), self.batch)
             self.L = self.L.reshape(N)
-        self.G = np.asarray(_grasp_matrix(p, n, model, self.center, self.L))
+        # float64 even where the caller has not enabled x64: rank tests and the
+        # solvers' tolerances assume it (float32 noise would make rank 5 look like 6).
+        with jax.enable_x64(True):
+            self.G = np.asarray(_grasp_matrix(p, n, model, self.center, self.L))
         self.mu = self._per_contact(mu if model != "frictionless" else 0.0, "mu")
         self.gamma = None
         if model == "soft_finger":

@@ -389,3 +389,13 @@ def test_hand_analysis_allegro(rng):
     assert A.structural_forces(J).shape == (6, 2)
     G = np.asarray(jg.grasp_matrix(pts, nrm))
     assert not A.is_manipulable(J, G)  # one 4-joint finger cannot produce all 6 twists
+
+
+def test_float64_without_x64():
+    """analysis works in float64 even when the caller runs JAX in float32."""
+    import jax
+
+    p, n = _antipodal()
+    with jax.enable_x64(False):
+        assert not A.is_force_closure(p, n, 0.5)  # rank 5 stays rank 5
+        assert A.is_force_closure(p, n, 0.5, "soft_finger", gamma=0.1)
