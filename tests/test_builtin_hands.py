@@ -24,7 +24,7 @@ HANDS = {
 
 # Joint-limit slack after 100 steps of servoing to mid-range (MuJoCo limits are soft).
 LIMIT_SLACK = 1e-3
-# Built-in Allegro vs Menagerie Allegro: same kinematic numbers, so exact up to rounding.
+# Built-in vs Menagerie Allegro: same kinematic numbers, so equal up to rounding.
 MENAGERIE_POSE_TOL = 1e-12
 
 
