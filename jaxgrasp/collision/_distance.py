@@ -1,0 +1,58 @@
+"""Closed-form distances shared by the geometry extraction (numpy) and the JAX SDFs.
+
+Written against an array namespace ``xp`` (``jax.numpy`` or ``numpy``) so that the
+static pair checks at load time use exactly the formula the energy differentiates.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _safe_norm(v: jax.Array, axis: int = -1) -> jax.Array:
+    """|v| along axis with a finite (zero) gradient at v = 0 (double where)."""
+    n2 = jnp.sum(v * v, axis=axis)
+    ok = n2 > jnp.finfo(v.dtype).tiny
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, n2, 1.0)), 0.0)
+
+
+def _safe_div(a: Any, b: Any, xp: Any = jnp) -> Any:
+    tiny = xp.finfo(xp.result_type(b)).tiny
+    ok = xp.abs(b) > tiny
+    return xp.where(ok, a / xp.where(ok, b, 1.0), 0.0)
+
+
+def _segment_distance(p1: Any, q1: Any, p2: Any, q2: Any, xp: Any = jnp) -> Any:
+    """Distance between segments [p1, q1] and [p2, q2], (..., 3) -> (...).
+
+    Closed form with clamped parameters (Ericson, Real-Time Collision Detection, 5.1.9):
+    s on the first segment from the unconstrained minimiser, clamped to [0, 1]; t from s,
+    and where t leaves [0, 1], t clamped and s recomputed. Zero-length segments (spheres)
+    and parallel segments are handled by guarded divisions (the parallel case takes s = 0,
+    which is a minimiser when the segments are parallel).
+    """
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = (d1 * d1).sum(-1)
+    e = (d2 * d2).sum(-1)
+    f = (d2 * r).sum(-1)
+    c = (d1 * r).sum(-1)
+    b = (d1 * d2).sum(-1)
+    denom = a * e - b * b
+    # Relative threshold: denom is ~ a e sin^2(angle); below this, treat as parallel.
+    eps = 64 * xp.finfo(xp.result_type(denom)).eps
+    par = denom <= eps * a * e
+    s = xp.where(par, 0.0, xp.clip(_safe_div(b * f - c * e, xp.where(par, 1.0, denom), xp),
+                                   0.0, 1.0))
+    t = _safe_div(b * s + f, e, xp)
+    s_lo = xp.clip(_safe_div(-c, a, xp), 0.0, 1.0)
+    s_hi = xp.clip(_safe_div(b - c, a, xp), 0.0, 1.0)
+    s = xp.where(t < 0.0, s_lo, xp.where(t > 1.0, s_hi, s))
+    t = xp.clip(t, 0.0, 1.0)
+    diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t[..., None])
+    if xp is np:
+        return np.linalg.norm(diff, axis=-1)
+    return _safe_norm(diff)
