@@ -1,0 +1,225 @@
+"""Grasp validation in physics: the DexGraspBench protocol on MuJoCo C or MJX.
+
+A grasp counts only if it holds in physics. For each grasp of a `GraspSet`:
+
+1. Scene (`build_scene`): the hand MJCF attached under a free body welded to a mocap body
+   carrying the wrist pose, joints driven by the hand's own actuators; the object a free
+   body of 0.1 kg (primitive geoms, or convex-piece mesh geoms); gravity off; timestep
+   0.004, implicitfast, elliptic cones, impratio 10; hand and object geoms condim 4,
+   friction 0.6 / 0.02, solref (0.005, 1), solimp (0.5, 0.99, 0.0001).
+2. Pre-filter: hand-object penetration at the pre-grasp deeper than 1 cm fails at once.
+3. Closing: pre-grasp -> grasp in 10 waypoints x 10 steps, grasp -> squeeze the same
+   (wrist by the mocap, joints by actuator controls solved from the joint targets).
+4. Test, per world direction +x, -x, +y, -y, +z, -z: force 10 x mass x direction on the
+   object for 10 checks x 50 steps (2 s); the direction passes if the object's
+   displacement stays < 5 cm and its rotation < 15 degrees from its initial pose (its
+   pose in the file) at every check. A grasp succeeds iff all six pass. A diverged
+   simulation (NaN or object flung > 10 m) is a failure.
+
+Labels are written as extras: ``valid/success`` (N,), ``valid/displacement`` (N, 6),
+``valid/rotation_deg`` (N, 6) (max over the checks run; NaN where not run),
+``valid/direction_pass`` (N, 6), ``valid/pregrasp_penetration`` (N,),
+``valid/penetration_depth`` (N,) (max hand-object depth at the grasp configuration),
+``valid/contact_links`` (N,) (hand bodies touching the object after the squeeze),
+``valid/diverged`` (N,), ``valid/status`` (N,) ("ok", "moved",
+"pregrasp_penetration", "diverged").
+
+Deviations from DexGraspBench (measured in experiments/bench_validation.py and tests):
+- The closing phase, identical for the six directions, runs once per grasp and its
+  state is copied into each test (bit-identical to re-running it; a test checks).
+- Hand-object contact parameters are set on both hand and object geoms (C backend) or
+  on explicit pairs (MJX), so MuJoCo's solref/solimp mixing yields exactly the override.
+- MJX has no noslip solver: the MJX backend runs noslip_iterations = 0; the C backend
+  defaults to DexGraspBench's 2 (``noslip_iterations=`` to change).
+- MJX scenes keep only hand-object contacts (no hand-hand), and substitute geom types
+  MJX cannot collide with the object (cylinder -> capsule, ellipsoid -> box; a cylinder
+  object -> its 24-gon prism hull), listed in ``meta["validation"]["substitutions"]``.
+- A test stops at the first check that exceeds a threshold (the verdict cannot change).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from ._protocol import DIRECTION_NAMES, DIRECTIONS, PROTOCOL, Protocol, make_plan
+from ._closing import grasps_by_closing
+from ._protocol import joint_targets_to_ctrl
+from ._scene import Scene, build_scene
+
+__all__ = ["validate_grasps", "build_scene", "Scene", "Protocol", "PROTOCOL",
+           "DIRECTIONS", "DIRECTION_NAMES", "summarize", "grasps_by_closing",
+           "joint_targets_to_ctrl"]
+
+BACKENDS = ("mujoco", "mjx")
+
+
+class _Progress:
+    """Calls ``progress(done, total)``; ``True`` draws a text bar on stderr."""
+
+    def __init__(self, progress: Any, total: int) -> None:
+        self.total, self.done, self.t0 = total, 0, time.perf_counter()
+        if progress is True:
+            progress = self._bar
+        self.fn = progress or None
+
+    def _bar(self, done: int, total: int) -> None:
+        w = 30
+        f = done / max(total, 1)
+        rate = done / max(time.perf_counter() - self.t0, 1e-9)
+        sys.stderr.write(f"\rvalidate [{'#' * int(w * f):<{w}}] {done}/{total} "
+                         f"({rate:.1f} grasps/s)")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    def __call__(self, k: int) -> None:
+        self.done += k
+        if self.fn is not None:
+            self.fn(self.done, self.total)
+
+
+def validate_grasps(
+    gs: Any,
+    backend: str = "mujoco",
+    workers: int | None = None,
+    *,
+    noslip_iterations: int | None = None,
+    share_closing: bool = True,
+    stop_at_first_failure: bool = False,
+    batch_size: int = 256,
+    progress: bool | Callable[[int, int], None] | None = None,
+    protocol: Protocol = PROTOCOL,
+    mjx_options: dict | None = None,
+) -> Any:
+    """Validate every grasp of a `GraspSet` in physics; return a copy with labels.
+
+    Args:
+        gs: a `jaxgrasp.io.GraspSet`.
+        backend: ``"mujoco"`` (C MuJoCo, thread pool: the fast path on a CPU) or
+            ``"mjx"`` (vmapped over grasps x directions, jit-compiled).
+        workers: threads for the C backend (default: all cores).
+        noslip_iterations: C backend noslip iterations (default 2, DexGraspBench's);
+            MJX has none.
+        share_closing: run the direction-independent closing phase once per grasp.
+        stop_at_first_failure: C backend: skip the remaining directions of a failed
+            grasp (their labels become NaN; the verdict is the same).
+        batch_size: MJX chunk size (grasps per jitted call; x 6 environments).
+        progress: ``True`` for a text bar on stderr, or ``fn(done, total)``.
+        protocol: protocol constants.
+        mjx_options: MJX solver settings (see `jaxgrasp.validate._mjx.MJX_DEFAULTS`).
+
+    Returns:
+        A new `GraspSet` with ``valid/*`` extras and ``meta["validation"]``.
+
+    Raises:
+        ValueError: unknown backend, qpos of the wrong width for the hand.
+        HandSpecError / FileNotFoundError: unknown hand, missing object file.
+    """
+    from ..io import GraspSet
+
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown validation backend {backend!r}; use one of {BACKENDS}")
+    if not isinstance(gs, GraspSet):
+        raise TypeError(f"validate_grasps takes a GraspSet, got {type(gs).__name__}")
+    N = len(gs)
+    out = dict(
+        success=np.zeros(N, bool), displacement=np.full((N, 6), np.nan),
+        rotation_deg=np.full((N, 6), np.nan), direction_pass=np.zeros((N, 6), bool),
+        pregrasp_penetration=np.zeros(N), penetration_depth=np.zeros(N),
+        contact_links=np.zeros(N, np.int64), diverged=np.zeros(N, bool),
+        status=np.full(N, "", dtype="<U24"),
+    )
+    prog = _Progress(progress, N)
+    t0 = time.perf_counter()
+    groups: dict[tuple[str, float], list[int]] = {}
+    for i, (path, scale) in enumerate(zip(gs.obj_path, gs.obj_scale)):
+        groups.setdefault((str(path), float(scale)), []).append(i)
+    subs: list[str] = []
+    timings: dict[str, float] = {}
+    for (path, scale), idx_list in groups.items():
+        idx = np.asarray(idx_list)
+        scene = build_scene(
+            gs.hand, path, scale, for_mjx=(backend == "mjx"),
+            noslip_iterations=2 if noslip_iterations is None else noslip_iterations,
+            protocol=protocol)
+        if tuple(gs.joint_names) != scene.joint_names and len(gs.joint_names) != scene.n_joints:
+            raise ValueError(
+                f"the grasp file has {len(gs.joint_names)} joints {gs.joint_names}, hand "
+                f"{gs.hand!r} has {scene.n_joints} joints: {scene.joint_names}")
+        subs.extend(s for s in scene.substitutions if s not in subs)
+        plan = make_plan(scene, gs.pregrasp_qpos[idx], gs.grasp_qpos[idx],
+                         gs.squeeze_qpos[idx], gs.obj_pose[idx])
+        if backend == "mujoco":
+            from ._mujoco import run_mujoco
+
+            res = run_mujoco(scene, plan, workers=workers, share_closing=share_closing,
+                             stop_at_first_failure=stop_at_first_failure, progress=prog)
+            labels = _stack(res)
+        else:
+            from ._mjx import run_mjx
+
+            labels = run_mjx(scene, plan, batch_size=batch_size, progress=prog,
+                             options=mjx_options, timings=timings)
+        _verdict(labels, protocol)
+        for k, v in labels.items():
+            out[k][idx] = v
+    elapsed = time.perf_counter() - t0
+    extras = dict(gs.extras)
+    extras.update({f"valid/{k}": v for k, v in out.items()})
+    meta = dict(gs.meta)
+    meta["validation"] = dict(
+        backend=backend, protocol=protocol.asdict(), directions=list(DIRECTION_NAMES),
+        noslip_iterations=(0 if backend == "mjx" else
+                           (2 if noslip_iterations is None else noslip_iterations)),
+        share_closing=share_closing, substitutions=subs, seconds=elapsed,
+        grasps_per_second=N / max(elapsed, 1e-9), success_rate=float(out["success"].mean())
+        if N else 0.0, **({"mjx": {**timings}} if timings else {}),
+    )
+    return GraspSet(hand=gs.hand, joint_names=gs.joint_names, obj_path=gs.obj_path,
+                    obj_scale=gs.obj_scale, obj_pose=gs.obj_pose,
+                    pregrasp_qpos=gs.pregrasp_qpos, grasp_qpos=gs.grasp_qpos,
+                    squeeze_qpos=gs.squeeze_qpos, extras=extras, meta=meta)
+
+
+def _stack(res: list[dict]) -> dict[str, np.ndarray]:
+    return dict(
+        displacement=np.stack([r["disp"] for r in res]),
+        rotation_deg=np.stack([r["rot"] for r in res]),
+        pregrasp_penetration=np.array([r["pre_pen"] for r in res]),
+        penetration_depth=np.array([r["pen"] for r in res]),
+        contact_links=np.array([r["links"] for r in res], np.int64),
+        diverged=np.array([r["diverged"] for r in res], bool),
+        status=np.array([r["status"] for r in res], dtype="<U24"),
+    )
+
+
+def _verdict(labels: dict[str, np.ndarray], p: Protocol) -> None:
+    with np.errstate(invalid="ignore"):
+        ok = (labels["displacement"] < p.max_displacement) & (
+            labels["rotation_deg"] < p.max_rotation_deg)
+    ok &= ~labels["diverged"][:, None]
+    ok &= (labels["pregrasp_penetration"] <= p.max_pregrasp_penetration)[:, None]
+    labels["direction_pass"] = ok
+    labels["success"] = ok.all(axis=1)
+
+
+def summarize(gs: Any) -> dict[str, Any]:
+    """Success rate and penetration statistics of a validated `GraspSet`."""
+    e = gs.extras
+    if "valid/success" not in e:
+        raise ValueError("the grasp set has no validation labels (run validate_grasps)")
+    s = e["valid/success"]
+    pen = e["valid/penetration_depth"]
+    status, counts = np.unique(e["valid/status"], return_counts=True)
+    return dict(
+        n=int(s.size), n_success=int(s.sum()), success_rate=float(s.mean()) if s.size else 0.0,
+        penetration_mean_mm=float(pen.mean() * 1e3) if s.size else 0.0,
+        penetration_max_mm=float(pen.max() * 1e3) if s.size else 0.0,
+        direction_pass_rate=dict(zip(DIRECTION_NAMES,
+                                     e["valid/direction_pass"].mean(axis=0).tolist())),
+        status=dict(zip(status.tolist(), counts.tolist())),
+    )

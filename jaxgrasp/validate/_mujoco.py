@@ -1,0 +1,172 @@
+"""MuJoCo C backend: the protocol on `mj_step`, a thread pool over MjData.
+
+`mj_step` releases the GIL, so threads scale like processes; each worker owns its
+MjData. The closing phase (pre-grasp -> grasp -> squeeze) applies no test force and is
+the same for all six directions: it runs once per grasp and its final state is copied
+(`mj_copyData`, which includes the solver warm start) into each direction's test, which
+is bit-identical to re-running it (tests/test_validate.py checks).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from ._protocol import DIRECTIONS, Plan, rotation_deg
+from ._scene import DIVERGED_DISTANCE, Scene
+
+__all__ = ["run_mujoco", "contact_report"]
+
+
+def contact_report(scene: Scene, d) -> tuple[float, int]:
+    """(max hand-object penetration depth >= 0, number of hand bodies touching the object)
+    from the contacts in ``d`` (after mj_forward / mj_step)."""
+    m = scene.model
+    obj = set(scene.obj_geoms.tolist())
+    depth = 0.0
+    bodies = set()
+    for (g1, g2), dist in zip(d.contact.geom[: d.ncon].tolist(),
+                              d.contact.dist[: d.ncon].tolist()):
+        if (g1 in obj) == (g2 in obj):
+            continue
+        depth = max(depth, -dist)
+        if dist <= 1e-4:
+            hg = g2 if g1 in obj else g1
+            bodies.add(int(m.geom_bodyid[hg]))
+    return depth, len(bodies)
+
+
+def _reset(scene: Scene, plan: Plan, i: int, d) -> None:
+    import mujoco
+
+    m = scene.model
+    mujoco.mj_resetData(m, d)
+    d.qpos[:] = plan.qpos0[i]
+    d.mocap_pos[scene.mocap_id] = plan.mocap_pos0[i]
+    d.mocap_quat[scene.mocap_id] = plan.mocap_quat0[i]
+    d.ctrl[:] = plan.ctrl0[i]
+    for a in np.flatnonzero(m.actuator_actadr >= 0):  # filtered actuators start settled
+        d.act[m.actuator_actadr[a]] = plan.ctrl0[i, a]
+    mujoco.mj_forward(m, d)
+
+
+def _diverged(scene: Scene, d, pos0: np.ndarray) -> bool:
+    q = d.qpos
+    if not np.all(np.isfinite(q)) or not np.all(np.isfinite(d.qvel)):
+        return True
+    return bool(np.linalg.norm(q[scene.obj_qadr:scene.obj_qadr + 3] - pos0) > DIVERGED_DISTANCE)
+
+
+def _close(scene: Scene, plan: Plan, i: int, d) -> bool:
+    """Reset and run the closing phase in ``d``; False if it diverged."""
+    import mujoco
+
+    m = scene.model
+    _reset(scene, plan, i, d)
+    spw = scene.protocol.steps_per_waypoint
+    for k in range(plan.ctrl.shape[1]):
+        d.mocap_pos[scene.mocap_id] = plan.mocap_pos[i, k]
+        d.mocap_quat[scene.mocap_id] = plan.mocap_quat[i, k]
+        d.ctrl[:] = plan.ctrl[i, k]
+        mujoco.mj_step(m, d, nstep=spw)
+    return not _diverged(scene, d, plan.obj_pos0[i])
+
+
+def _test(scene: Scene, plan: Plan, i: int, d, direction: np.ndarray, early_exit: bool):
+    """Apply the test force in ``d`` (closed state); -> (disp, rot, diverged)."""
+    import mujoco
+
+    m = scene.model
+    p = scene.protocol
+    mass = float(m.body_subtreemass[scene.obj_body])
+    d.xfrc_applied[:] = 0.0
+    d.xfrc_applied[scene.obj_body, :3] = p.force_per_mass * mass * direction
+    a = scene.obj_qadr
+    disp = rot = 0.0
+    for _ in range(p.n_checks):
+        mujoco.mj_step(m, d, nstep=p.steps_per_check)
+        if _diverged(scene, d, plan.obj_pos0[i]):
+            return np.inf, np.inf, True
+        disp = max(disp, float(np.linalg.norm(d.qpos[a:a + 3] - plan.obj_pos0[i])))
+        rot = max(rot, float(rotation_deg(plan.obj_quat0[i], d.qpos[a + 3:a + 7])))
+        if early_exit and (disp >= p.max_displacement or rot >= p.max_rotation_deg):
+            break
+    return disp, rot, False
+
+
+def run_one(scene: Scene, plan: Plan, i: int, d, d_test, *, share_closing: bool = True,
+            early_exit: bool = True, stop_at_first_failure: bool = False) -> dict:
+    """Validate grasp ``i`` of ``plan`` with two scratch MjData; returns its labels."""
+    import mujoco
+
+    m = scene.model
+    p = scene.protocol
+    out = dict(disp=np.full(6, np.nan), rot=np.full(6, np.nan), diverged=False,
+               pre_pen=0.0, pen=0.0, links=0, status="ok")
+    # Penetration at the grasp (kinematic: contacts of the grasp configuration).
+    d_test.qpos[:] = plan.grasp_qpos[i]
+    mujoco.mj_forward(m, d_test)
+    out["pen"], _ = contact_report(scene, d_test)
+    _reset(scene, plan, i, d)
+    out["pre_pen"], _ = contact_report(scene, d)
+    if out["pre_pen"] > p.max_pregrasp_penetration:
+        out["status"] = "pregrasp_penetration"
+        return out
+    if not _close(scene, plan, i, d):
+        out["diverged"], out["status"] = True, "diverged"
+        return out
+    _, out["links"] = contact_report(scene, d)
+    for k, direction in enumerate(DIRECTIONS):
+        if share_closing:
+            mujoco.mj_copyData(d_test, m, d)
+        elif not _close(scene, plan, i, d_test):
+            out["diverged"], out["status"] = True, "diverged"
+            return out
+        disp, rot, div = _test(scene, plan, i, d_test, direction, early_exit)
+        out["disp"][k], out["rot"][k] = disp, rot
+        if div:
+            out["diverged"], out["status"] = True, "diverged"
+            return out
+        if disp >= p.max_displacement or rot >= p.max_rotation_deg:
+            out["status"] = "moved"
+            if stop_at_first_failure:
+                return out
+    return out
+
+
+def run_mujoco(scene: Scene, plan: Plan, *, workers: int | None = None,
+               share_closing: bool = True, early_exit: bool = True,
+               stop_at_first_failure: bool = False, progress=None) -> list[dict]:
+    """Run the protocol for every grasp of ``plan`` on ``workers`` threads."""
+    import mujoco
+
+    B = plan.qpos0.shape[0]
+    workers = max(1, min(workers or os.cpu_count() or 1, B))
+    results: list[dict | None] = [None] * B
+    lock = threading.Lock()
+    counter = iter(range(B))
+
+    def work() -> None:
+        d, d_test = mujoco.MjData(scene.model), mujoco.MjData(scene.model)
+        while True:
+            with lock:
+                i = next(counter, None)
+            if i is None:
+                return
+            results[i] = run_one(scene, plan, i, d, d_test, share_closing=share_closing,
+                                 early_exit=early_exit,
+                                 stop_at_first_failure=stop_at_first_failure)
+            if progress is not None:
+                progress(1)
+
+    if workers == 1:
+        work()
+    else:
+        with ThreadPoolExecutor(workers) as ex:
+            futs = [ex.submit(work) for _ in range(workers)]
+            for f in futs:
+                f.result()
+    return results  # type: ignore[return-value]

@@ -1,0 +1,324 @@
+"""Physics scenes for validation: a floating hand welded to a mocap wrist, and a free object.
+
+The scene follows the DexGraspBench evaluator (see the package docstring for the
+protocol and the deviations):
+
+    world
+    ├── wrist_mocap (mocap body: carries the wrist pose)
+    ├── hand_root   (free joint, welded to wrist_mocap with mjEQ_WELD)
+    │   └── frame at the origin  <-  the hand MJCF's worldbody, attached (prefix "hand/")
+    └── object      (free joint, mass 0.1 kg, primitive or convex-piece mesh geoms)
+
+The hand keeps its own joints, position actuators, tendons, equalities and its own
+contype/conaffinity filtering for hand-hand contacts. The hand-object contact parameters
+are the DexGraspBench override (condim 4, friction 0.6 / 0.02, solref (0.005, 1),
+solimp (0.5, 0.99, 0.0001)), set on hand and object geoms alike so that MuJoCo's
+parameter mixing returns exactly the override.
+
+For the MJX backend (``for_mjx=True``) every geom's contype/conaffinity is cleared and
+each (hand collision geom, object geom) pair becomes an explicit ``<pair>`` with the same
+parameters: no hand-hand contacts, no broadphase over pairs that cannot matter. Geom types
+MJX cannot collide with the object are substituted (see `_MJX_SUBSTITUTE`).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _objects
+from ._protocol import PROTOCOL, Protocol
+
+__all__ = ["Scene", "build_scene"]
+
+OBJECT_MASS = 0.1
+HAND_PREFIX = "hand/"
+CONTACT_FRICTION = (0.6, 0.6, 0.02, 1e-4, 1e-4)  # sliding, sliding, torsional, rolling x2
+CONTACT_CONDIM = 4
+HAND_SOLREF = (0.005, 1.0)
+HAND_SOLIMP = (0.5, 0.99, 0.0001, 0.5, 2.0)
+# A blown-up state (NaN, or the object or hand flung this far) ends a test as failed.
+DIVERGED_DISTANCE = 10.0
+
+
+@dataclass
+class Scene:
+    """A compiled validation scene and the indices the backends need.
+
+    Attributes:
+        model: the compiled ``mujoco.MjModel``.
+        hand: the hand spec it was built from.
+        obj: the object spec (mesh path or primitive spec) and `obj_scale`.
+        joint_names: hand joints in MJCF order (the order of qpos in grasp files).
+        hand_qadr, hand_dadr: (n,) qpos / dof addresses of the hand joints.
+        root_qadr, root_dadr: address of the hand root's free joint (7 qpos, 6 dofs).
+        obj_qadr, obj_dadr: address of the object's free joint.
+        obj_body, mocap_id: object body id, wrist mocap index.
+        hand_geoms, obj_geoms: collision geom ids of the hand and of the object.
+        hand_bodies: body ids of the attached hand (for "links in contact").
+        substitutions: human-readable list of geom substitutions made (MJX only).
+        for_mjx: whether contacts are explicit hand-object pairs.
+    """
+
+    model: object
+    hand: str
+    obj: str
+    obj_scale: float
+    joint_names: tuple[str, ...]
+    hand_qadr: np.ndarray
+    hand_dadr: np.ndarray
+    root_qadr: int
+    root_dadr: int
+    obj_qadr: int
+    obj_dadr: int
+    obj_body: int
+    mocap_id: int
+    hand_geoms: np.ndarray
+    obj_geoms: np.ndarray
+    hand_bodies: np.ndarray
+    protocol: Protocol = PROTOCOL
+    substitutions: tuple[str, ...] = ()
+    for_mjx: bool = False
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+
+def _mj():
+    import mujoco
+
+    return mujoco
+
+
+def _is_collision_geom(g) -> bool:
+    return (int(g.contype) | int(g.conaffinity)) != 0
+
+
+def _mjx_supported(t1: int, t2: int) -> bool:
+    from mujoco.mjx._src import collision_driver  # the table put_model checks against
+
+    a, b = sorted((int(t1), int(t2)))
+    return bool(collision_driver.has_collision_fn(a, b))
+
+
+def _cylinder_mesh(radius: float, half_height: float, n: int = 24):
+    ang = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    ring = np.stack([radius * np.cos(ang), radius * np.sin(ang)], axis=1)
+    V = np.concatenate([np.c_[ring, np.full(n, -half_height)],
+                        np.c_[ring, np.full(n, half_height)]])
+    return V
+
+
+def build_scene(
+    hand: str,
+    obj: str,
+    obj_scale: float = 1.0,
+    *,
+    for_mjx: bool = False,
+    noslip_iterations: int = 2,
+    protocol: Protocol = PROTOCOL,
+) -> Scene:
+    """Build the validation scene for one hand and one object.
+
+    Args:
+        hand: hand spec (built-in name, ``menagerie:<robot>/<entry>`` or MJCF path).
+        obj: object spec (``sphere:r``, ``box:hx,hy,hz``, ``cylinder:r,hh``,
+            ``capsule:r,hh``) or a mesh path; its pose is set per grasp at reset.
+        obj_scale: scale applied to the object.
+        for_mjx: explicit hand-object contact pairs only, MJX geom substitutions.
+        noslip_iterations: MuJoCo C noslip solver iterations (DexGraspBench: 2).
+        protocol: protocol constants (timestep is taken from it).
+
+    Returns:
+        A `Scene` (compiled model + indices).
+
+    Raises:
+        HandSpecError / FileNotFoundError / ValueError with the offending input.
+    """
+    mujoco = _mj()
+    from ..hand import HandSpecError, resolve_hand_spec
+
+    path = resolve_hand_spec(hand)
+    shape = _objects.object_shape(obj, obj_scale)
+    try:
+        hand_spec = mujoco.MjSpec.from_file(path)
+    except ValueError as e:
+        raise HandSpecError(f"MuJoCo could not read hand MJCF {path!r}: {e}") from None
+    for k in list(hand_spec.keys):  # keyframes are sized for the hand alone
+        hand_spec.delete(k)
+    for i, g in enumerate(hand_spec.geoms):  # contact pairs need names
+        if not g.name:
+            g.name = f"geom{i}"
+    if any(j.type == mujoco.mjtJoint.mjJNT_FREE for j in hand_spec.joints):
+        raise HandSpecError(f"{path!r}: the hand MJCF already has a free joint")
+
+    spec = mujoco.MjSpec()
+    spec.modelname = "jaxgrasp_validation"
+    opt = spec.option
+    opt.timestep = protocol.timestep
+    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    opt.impratio = protocol.impratio
+    opt.gravity = [0.0, 0.0, 0.0]
+    opt.noslip_iterations = 0 if for_mjx else int(noslip_iterations)
+    # A diverged run must stay diverged (and be judged a failure), not snap back.
+    opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+
+    world = spec.worldbody
+    mocap = world.add_body(name="wrist_mocap", mocap=True)
+    root = world.add_body(name="hand_root")
+    root.add_freejoint(name="hand_root")
+    root.mass = 1e-3
+    root.inertia = [1e-7, 1e-7, 1e-7]
+    root.explicitinertial = True
+    frame = root.add_frame()
+    spec.attach(hand_spec, prefix=HAND_PREFIX, frame=frame)
+    weld = spec.add_equality(name="wrist_weld", type=mujoco.mjtEq.mjEQ_WELD,
+                             objtype=mujoco.mjtObj.mjOBJ_BODY,
+                             name1="wrist_mocap", name2="hand_root")
+    weld.data[:] = 0.0
+    weld.data[6] = 1.0   # relpose quaternion (identity): root pose = mocap pose
+    weld.data[10] = 1.0  # torquescale
+    del mocap
+
+    body = world.add_body(name="object")
+    body.add_freejoint(name="object")
+    obj_geom_names: list[str] = []
+    gt = mujoco.mjtGeom
+    obj_kind, obj_params, pieces = shape.kind, shape.params, list(shape.pieces)
+
+    hand_geoms = [g for g in spec.geoms if g.name.startswith(HAND_PREFIX)]
+    hand_coll = [g for g in hand_geoms if _is_collision_geom(g)]
+    substitutions: list[str] = []
+    if for_mjx:
+        obj_type = {"sphere": gt.mjGEOM_SPHERE, "box": gt.mjGEOM_BOX,
+                    "cylinder": gt.mjGEOM_CYLINDER, "capsule": gt.mjGEOM_CAPSULE,
+                    "mesh": gt.mjGEOM_MESH}[obj_kind]
+        if obj_kind == "cylinder" and not all(_mjx_supported(g.type, obj_type)
+                                              for g in hand_coll):
+            # MJX collides cylinders with spheres and capsules only: use the prism hull.
+            r, hh = obj_params
+            substitutions.append(f"object cylinder -> 24-gon prism mesh (r={r:g}, hh={hh:g})")
+            obj_kind, pieces = "mesh", [(_cylinder_mesh(r, hh), None)]
+            obj_type = gt.mjGEOM_MESH
+        for g in hand_coll:
+            if _mjx_supported(g.type, obj_type):
+                continue
+            old = gt(g.type).name
+            new = _MJX_SUBSTITUTE.get(int(g.type))
+            if new is None or not _mjx_supported(new, obj_type):
+                raise NotImplementedError(
+                    f"MJX cannot collide hand geom {g.name!r} ({old}) with a {obj_kind} "
+                    "object and jaxgrasp has no substitute for it")
+            g.type = new
+            substitutions.append(f"{g.name or 'unnamed geom'}: {old} -> {gt(new).name}")
+
+    if obj_kind == "mesh":
+        for i, (V, F) in enumerate(pieces):
+            mname = f"object_piece{i}"
+            mesh = spec.add_mesh(name=mname)
+            mesh.uservert = np.asarray(V, np.float64).ravel().tolist()
+            if F is not None:
+                mesh.userface = np.asarray(F, np.int64).ravel().tolist()
+            mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX
+            body.add_geom(name=f"object/{i}", type=gt.mjGEOM_MESH, meshname=mname)
+            obj_geom_names.append(f"object/{i}")
+    else:
+        size = list(obj_params) + [0.0] * (3 - len(obj_params))
+        t = {"sphere": gt.mjGEOM_SPHERE, "box": gt.mjGEOM_BOX,
+             "cylinder": gt.mjGEOM_CYLINDER, "capsule": gt.mjGEOM_CAPSULE}[obj_kind]
+        body.add_geom(name="object/0", type=t, size=size)
+        obj_geom_names.append("object/0")
+
+    obj_geoms_spec = [g for g in spec.geoms if g.name in obj_geom_names]
+    for g in hand_coll + obj_geoms_spec:
+        g.condim = CONTACT_CONDIM
+        g.friction = list(CONTACT_FRICTION[1:4]) if len(g.friction) == 3 else CONTACT_FRICTION
+        g.solref = list(HAND_SOLREF)
+        g.solimp = list(HAND_SOLIMP)
+        g.margin = 0.0
+        g.gap = 0.0
+    for g in obj_geoms_spec:
+        g.density = 1000.0
+        g.contype = 0 if for_mjx else 0x7FFFFFFF
+        g.conaffinity = 0 if for_mjx else 0x7FFFFFFF
+        g.rgba = [0.8, 0.5, 0.2, 1.0]
+    if for_mjx:
+        for g in hand_geoms:
+            g.contype = 0
+            g.conaffinity = 0
+        for hg in hand_coll:
+            for og in obj_geoms_spec:
+                p = spec.add_pair(geomname1=hg.name, geomname2=og.name)
+                p.condim = CONTACT_CONDIM
+                p.friction = list(CONTACT_FRICTION)
+                p.solref = list(HAND_SOLREF)
+                p.solimp = list(HAND_SOLIMP)
+                p.margin = 0.0
+                p.gap = 0.0
+
+    try:
+        model = spec.compile()
+    except ValueError as e:
+        raise ValueError(f"could not compile the validation scene for {hand!r} + {obj!r}: {e}") from None
+    return _index(model, spec, hand=str(hand), obj=str(obj), obj_scale=float(obj_scale),
+                  hand_coll=[g.name for g in hand_coll], obj_geom_names=obj_geom_names,
+                  substitutions=tuple(substitutions), for_mjx=for_mjx, protocol=protocol)
+
+
+# Geom types MJX cannot collide with meshes / boxes, and the general substitute:
+# cylinder -> capsule of the same radius and axis segment (the caps add one radius at
+# each end; cylinders on hands are phalanx shafts, where the cap lies inside the next
+# link), ellipsoid -> box of the same half-axes (encloses the ellipsoid).
+_MJX_SUBSTITUTE = {5: 3, 4: 6}  # mjGEOM_CYLINDER -> CAPSULE, mjGEOM_ELLIPSOID -> BOX
+
+
+def _index(model, spec, *, hand, obj, obj_scale, hand_coll, obj_geom_names,
+           substitutions, for_mjx, protocol) -> Scene:
+    mujoco = _mj()
+    obj_t = mujoco.mjtObj
+    # Object mass: 0.1 kg whatever its size, inertia scaled with it (shape kept).
+    ob = mujoco.mj_name2id(model, obj_t.mjOBJ_BODY, "object")
+    ratio = OBJECT_MASS / float(model.body_mass[ob])
+    model.body_mass[ob] = OBJECT_MASS
+    model.body_inertia[ob] *= ratio
+    d = mujoco.MjData(model)
+    mujoco.mj_setConst(model, d)
+
+    root_body = mujoco.mj_name2id(model, obj_t.mjOBJ_BODY, "hand_root")
+    joints = [j for j in range(model.njnt)
+              if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE]
+    joints.sort(key=lambda j: int(model.jnt_qposadr[j]))
+    names = tuple(mujoco.mj_id2name(model, obj_t.mjOBJ_JOINT, j)[len(HAND_PREFIX):]
+                  for j in joints)
+    hand_bodies = [b for b in range(model.nbody) if b != root_body and
+                   _is_descendant(model, b, root_body)]
+    jr = mujoco.mj_name2id(model, obj_t.mjOBJ_JOINT, "hand_root")
+    jo = mujoco.mj_name2id(model, obj_t.mjOBJ_JOINT, "object")
+    gid = lambda n: mujoco.mj_name2id(model, obj_t.mjOBJ_GEOM, n)  # noqa: E731
+    return Scene(
+        model=model, hand=hand, obj=obj, obj_scale=obj_scale, joint_names=names,
+        hand_qadr=np.array([model.jnt_qposadr[j] for j in joints], np.int64),
+        hand_dadr=np.array([model.jnt_dofadr[j] for j in joints], np.int64),
+        root_qadr=int(model.jnt_qposadr[jr]), root_dadr=int(model.jnt_dofadr[jr]),
+        obj_qadr=int(model.jnt_qposadr[jo]), obj_dadr=int(model.jnt_dofadr[jo]),
+        obj_body=ob, mocap_id=int(model.body_mocapid[
+            mujoco.mj_name2id(model, obj_t.mjOBJ_BODY, "wrist_mocap")]),
+        hand_geoms=np.array([gid(n) for n in hand_coll], np.int64),
+        obj_geoms=np.array([gid(n) for n in obj_geom_names], np.int64),
+        hand_bodies=np.array(hand_bodies, np.int64), protocol=protocol,
+        substitutions=substitutions, for_mjx=for_mjx,
+        info=dict(hand_path=os.fspath(spec.modelfiledir or "")),
+    )
+
+
+def _is_descendant(model, b: int, anc: int) -> bool:
+    while b > 0:
+        if b == anc:
+            return True
+        b = int(model.body_parentid[b])
+    return False

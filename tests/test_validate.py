@@ -1,0 +1,216 @@
+"""Validation in physics: scene, protocol verdicts on constructed grasps, both backends."""
+
+from __future__ import annotations
+
+import os
+
+import mujoco
+import numpy as np
+import pytest
+
+from jaxgrasp.hand import HandSpecError
+from jaxgrasp.io import GraspSet, load_grasps, save_grasps
+from jaxgrasp.validate import (
+    PROTOCOL,
+    build_scene,
+    grasps_by_closing,
+    joint_targets_to_ctrl,
+    summarize,
+    validate_grasps,
+)
+
+CAN = "/work/shared/objects/ycb_005_tomato_soup_can.obj"
+HAVE_CAN = os.path.isfile(CAN)
+BOX = "box:0.02,0.02,0.02"
+ID7 = np.array([0, 0, 0, 1, 0, 0, 0], np.float64)
+# Tomato can lying along the world y axis (its own axis is z).
+Q_CAN = np.array([np.cos(np.pi / 4), -np.sin(np.pi / 4), 0, 0])
+ALLEGRO_OPEN = np.r_[np.zeros(12), 0.3, 0, 0, 0]
+ALLEGRO_CLOSED = np.r_[[0, 1.6, 1.7, 1.6] * 3, 1.39, 1.16, 1.64, 1.7]
+
+
+def jaw_grasps(pre, gr, sq, *, wrist=(0, 0, 0), obj=(0, 0, 0.07), spec=BOX) -> GraspSet:
+    """Parallel-jaw grasps: pad centres sit at z = 0.07 in the gripper frame."""
+    rows = np.broadcast_arrays(*(np.atleast_1d(np.asarray(x, np.float64)) for x in (pre, gr, sq)))
+    wrist = np.atleast_2d(np.asarray(wrist, np.float64))
+    n = len(rows[0])
+    wrist = np.broadcast_to(wrist, (n, 3))
+    w = np.c_[wrist, np.tile([1.0, 0, 0, 0], (n, 1))]
+    q = [np.c_[w, r, r] for r in rows]
+    return GraspSet(hand="parallel_jaw", joint_names=("left_slide", "right_slide"),
+                    obj_path=spec, obj_scale=1.0,
+                    obj_pose=np.r_[np.asarray(obj, np.float64), 1, 0, 0, 0],
+                    pregrasp_qpos=q[0], grasp_qpos=q[1], squeeze_qpos=q[2])
+
+
+# ----------------------------------------------------------------------------- scene
+
+
+def test_scene_options_and_structure():
+    s = build_scene("parallel_jaw", BOX)
+    m = s.model
+    assert m.opt.timestep == pytest.approx(0.004)
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    assert m.opt.impratio == pytest.approx(10.0)
+    assert m.opt.noslip_iterations == 2
+    assert np.all(m.opt.gravity == 0)
+    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET
+    assert m.body_mass[s.obj_body] == pytest.approx(0.1)
+    assert m.nmocap == 1 and m.neq >= 2  # the weld + the hand's own jaw coupling
+    assert mujoco.mjtEq.mjEQ_WELD in set(m.eq_type.tolist())
+    assert s.joint_names == ("left_slide", "right_slide")
+    for g in np.r_[s.hand_geoms, s.obj_geoms]:
+        assert m.geom_condim[g] == 4
+        np.testing.assert_allclose(m.geom_friction[g], [0.6, 0.02, 1e-4])
+        np.testing.assert_allclose(m.geom_solref[g], [0.005, 1.0])
+        np.testing.assert_allclose(m.geom_solimp[g, :3], [0.5, 0.99, 1e-4])
+    # The hand keeps its own filtering: pads never touch each other (contype 2 vs 1).
+    assert set(m.geom_contype[s.hand_geoms].tolist()) == {2}
+
+
+def test_mjx_scene_has_only_hand_object_pairs():
+    s = build_scene("allegro", "sphere:0.03", for_mjx=True)
+    m = s.model
+    assert m.opt.noslip_iterations == 0
+    assert np.all(m.geom_contype == 0) and np.all(m.geom_conaffinity == 0)
+    assert m.npair == len(s.hand_geoms) * len(s.obj_geoms)
+    assert np.all(m.pair_dim == 4)
+    np.testing.assert_allclose(m.pair_friction[0], [0.6, 0.6, 0.02, 1e-4, 1e-4])
+
+
+def test_mjx_substitutes_geoms_it_cannot_collide():
+    # Shadow: cylinder phalanges vs a mesh object -> capsules; a cylinder object vs the
+    # Allegro's boxes -> its prism hull.
+    s = build_scene("menagerie:shadow_hand/right_hand", "box:0.03,0.03,0.03", for_mjx=True)
+    assert any("CYLINDER -> mjGEOM_CAPSULE" in x for x in s.substitutions)
+    s = build_scene("allegro", "cylinder:0.03,0.05", for_mjx=True)
+    assert any("prism" in x for x in s.substitutions)
+    assert s.model.geom_type[s.obj_geoms[0]] == mujoco.mjtGeom.mjGEOM_MESH
+    if HAVE_CAN:
+        s = build_scene("menagerie:shadow_hand/right_hand", CAN, for_mjx=True)
+        types = s.model.geom_type[s.hand_geoms]
+        assert mujoco.mjtGeom.mjGEOM_CYLINDER not in set(types.tolist())
+        assert any("CAPSULE" in x for x in s.substitutions)
+
+
+def test_joint_targets_to_ctrl_uses_each_actuators_force_law():
+    s = build_scene("parallel_jaw", BOX)
+    np.testing.assert_allclose(joint_targets_to_ctrl(s, np.array([[0.01, 0.01]])), [[0.01, 0.01]])
+    # Robotiq 2F-85: one 0..255 actuator on a tendon, gain 0.3137 vs bias -100 * length.
+    s = build_scene("menagerie:robotiq_2f85/2f85", BOX)
+    m = s.model
+    q = np.zeros((1, s.n_joints))
+    for name in ("right_driver_joint", "left_driver_joint"):
+        q[0, s.joint_names.index(name)] = 0.4
+    ctrl = joint_targets_to_ctrl(s, q)
+    assert 0 < ctrl[0, 0] < 255
+    d = mujoco.MjData(m)
+    d.qpos[s.hand_qadr] = q[0]
+    d.ctrl[:] = ctrl[0]
+    mujoco.mj_forward(m, d)
+    assert abs(d.actuator_force[0]) < 1e-6  # the force law balances at the target length
+    assert ctrl[0, 0] > 0.4 * 100  # a naive ctrl = angle would barely close the gripper
+
+
+# ------------------------------------------------------------------------ verdicts
+
+
+def test_caged_box_passes_and_open_or_far_grasps_fail():
+    gs = GraspSet(**{**jaw_grasps(0.035, 0.02, 0.01).__dict__})
+    far = jaw_grasps(0.035, 0.02, 0.01, wrist=(0, 0, -0.5))
+    loose = jaw_grasps(0.035, 0.03, 0.03)
+    both = GraspSet(hand=gs.hand, joint_names=gs.joint_names, obj_path=BOX, obj_scale=1.0,
+                    obj_pose=np.r_[0, 0, 0.07, 1, 0, 0, 0],
+                    pregrasp_qpos=np.r_[gs.pregrasp_qpos, far.pregrasp_qpos, loose.pregrasp_qpos],
+                    grasp_qpos=np.r_[gs.grasp_qpos, far.grasp_qpos, loose.grasp_qpos],
+                    squeeze_qpos=np.r_[gs.squeeze_qpos, far.squeeze_qpos, loose.squeeze_qpos])
+    v = validate_grasps(both, workers=2)
+    e = v.extras
+    assert e["valid/success"].tolist() == [True, False, False]
+    assert e["valid/displacement"].shape == (3, 6) and e["valid/rotation_deg"].shape == (3, 6)
+    assert np.all(e["valid/displacement"][0] < 0.01)
+    assert e["valid/contact_links"][0] == 2 and e["valid/contact_links"][1] == 0
+    assert np.all(e["valid/displacement"][1] >= PROTOCOL.max_displacement)  # nothing holds it
+    assert e["valid/status"].tolist() == ["ok", "moved", "moved"]
+    assert v.meta["validation"]["backend"] == "mujoco"
+
+
+def test_object_inside_the_hand_fails_at_once():
+    # Box centred in the palm block: deep pre-grasp penetration.
+    v = validate_grasps(jaw_grasps(0.035, 0.02, 0.01, obj=(0, 0, 0.02)))
+    e = v.extras
+    assert not e["valid/success"][0]
+    assert e["valid/status"][0] == "pregrasp_penetration"
+    assert e["valid/pregrasp_penetration"][0] > PROTOCOL.max_pregrasp_penetration
+    assert np.all(np.isnan(e["valid/displacement"][0]))  # never simulated
+
+
+@pytest.mark.skipif(not HAVE_CAN, reason="shared objects not available")
+def test_allegro_power_grasp_passes_and_a_single_finger_fails():
+    pose = np.r_[-0.025, 0, 0.046, Q_CAN]
+    good = grasps_by_closing("allegro", CAN, pose, ID7, ALLEGRO_OPEN, ALLEGRO_CLOSED)
+    closed_ff = ALLEGRO_OPEN.copy()
+    closed_ff[:4] = ALLEGRO_CLOSED[:4]  # only the index finger closes
+    one = grasps_by_closing("allegro", CAN, np.r_[0.0, 0.03, 0.06, Q_CAN], ID7,
+                            ALLEGRO_OPEN, closed_ff)
+    assert one.extras == {}
+    gs = GraspSet(hand="allegro", joint_names=good.joint_names, obj_path=CAN, obj_scale=1.0,
+                  obj_pose=np.r_[good.obj_pose, one.obj_pose],
+                  pregrasp_qpos=np.r_[good.pregrasp_qpos, one.pregrasp_qpos],
+                  grasp_qpos=np.r_[good.grasp_qpos, one.grasp_qpos],
+                  squeeze_qpos=np.r_[good.squeeze_qpos, one.squeeze_qpos])
+    v = validate_grasps(gs, workers=2)
+    e = v.extras
+    assert e["valid/success"].tolist() == [True, False], e["valid/displacement"]
+    assert e["valid/contact_links"][0] >= 3
+    assert e["valid/contact_links"][1] <= 2
+    assert e["valid/penetration_depth"][0] < 0.005
+
+
+def test_shared_closing_phase_is_bit_identical_to_rerunning_it():
+    from jaxgrasp.validate._mujoco import run_one
+    from jaxgrasp.validate._protocol import make_plan
+
+    gs = jaw_grasps([0.035, 0.035], [0.02, 0.025], [0.01, 0.02])
+    s = build_scene("parallel_jaw", BOX)
+    plan = make_plan(s, gs.pregrasp_qpos, gs.grasp_qpos, gs.squeeze_qpos, gs.obj_pose)
+    for i in range(2):
+        d1, d2 = mujoco.MjData(s.model), mujoco.MjData(s.model)
+        a = run_one(s, plan, i, d1, d2, share_closing=True, early_exit=False)
+        b = run_one(s, plan, i, d1, d2, share_closing=False, early_exit=False)
+        np.testing.assert_array_equal(a["disp"], b["disp"])
+        np.testing.assert_array_equal(a["rot"], b["rot"])
+
+
+def test_progress_labels_roundtrip_and_summary(tmp_path):
+    gs = jaw_grasps([0.035] * 3, [0.02, 0.02, 0.03], [0.01, 0.012, 0.03])
+    seen = []
+    v = validate_grasps(gs, workers=2, progress=lambda done, total: seen.append((done, total)))
+    assert seen[-1] == (3, 3) and [d for d, _ in seen] == [1, 2, 3]
+    path = str(tmp_path / "g.npz")
+    save_grasps(path, v)
+    back = load_grasps(path)
+    np.testing.assert_array_equal(back.extras["valid/success"], v.extras["valid/success"])
+    assert back.meta["validation"]["protocol"]["max_displacement"] == 0.05
+    s = summarize(v)
+    assert s["n"] == 3 and s["n_success"] == 2 and "penetration_max_mm" in s
+
+
+def test_bad_inputs_give_clear_errors():
+    gs = jaw_grasps(0.035, 0.02, 0.01)
+    with pytest.raises(ValueError, match="backend"):
+        validate_grasps(gs, backend="bullet")
+    bad = GraspSet(hand="no_such_hand", joint_names=gs.joint_names, obj_path=BOX,
+                   obj_scale=1.0, obj_pose=gs.obj_pose, pregrasp_qpos=gs.pregrasp_qpos,
+                   grasp_qpos=gs.grasp_qpos, squeeze_qpos=gs.squeeze_qpos)
+    with pytest.raises(HandSpecError, match="unknown hand"):
+        validate_grasps(bad)
+    missing = GraspSet(**{**gs.__dict__, "obj_path": np.array(["/nope/mesh.obj"])})
+    with pytest.raises(FileNotFoundError, match="mesh.obj"):
+        validate_grasps(missing)
+    wide = GraspSet(hand="allegro", joint_names=gs.joint_names, obj_path=BOX, obj_scale=1.0,
+                    obj_pose=gs.obj_pose, pregrasp_qpos=gs.pregrasp_qpos,
+                    grasp_qpos=gs.grasp_qpos, squeeze_qpos=gs.squeeze_qpos)
+    with pytest.raises(ValueError, match="16 joints"):
+        validate_grasps(wide)
