@@ -229,8 +229,12 @@ def _solve(theta, cfg):
 def _margin_from_x(x, theta, cfg):
     K = theta[0].shape[0]
     _, t, s = _unpack(x, K, cfg.model)
-    # Centre of the duality-gap bracket [c.x, c.x + nu eps] that contains the exact value.
-    return t - cfg.kappa * s + 0.5 * _degree(K, cfg.model) * cfg.eps
+    # The objective of a strictly feasible point: a certified lower bound of V*, within
+    # nu eps of it (central-path duality gap). Not the bracket's centre c.x + nu eps / 2:
+    # t* = 0 exactly is common (the best internal force leaves one contact unloaded) and
+    # must come out negative; measured, the centre gives ~0.5% false positives there.
+    del K
+    return t - cfg.kappa * s
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(1,))
@@ -371,8 +375,8 @@ def _batched(fun, points, normals, mu, gamma, batch):
 
 
 def smooth_internal_margin(
-    points, normals, mu, *, model="point_friction", gamma=None, kappa=10.0, eps=1e-4,
-    n_stages=12, steps_per_stage=3, n_final=8,
+    points, normals, mu, *, model="point_friction", gamma=None, kappa=10.0, eps=1e-5,
+    n_stages=14, steps_per_stage=3, n_final=8,
 ):
     """Smooth internal-force margin ``V`` (...,): the barrier part of the metric.
 
@@ -406,8 +410,8 @@ def onto_quality(points, normals, *, model="point_friction", delta=1e-6):
 
 
 def force_closure_metric(
-    points, normals, mu, *, model="point_friction", gamma=None, kappa=10.0, eps=1e-4,
-    onto_delta=1e-6, onto_ref=1.0, blend=1e-2, n_stages=12, steps_per_stage=3,
+    points, normals, mu, *, model="point_friction", gamma=None, kappa=10.0, eps=1e-5,
+    onto_delta=1e-6, onto_ref=1.0, blend=1e-2, n_stages=14, steps_per_stage=3,
     n_final=8,
 ):
     """Smooth log-barrier force-closure metric; positive exactly when judged closure.
