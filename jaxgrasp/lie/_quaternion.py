@@ -45,7 +45,7 @@ def quat_mul(q, p):
 def quat_conjugate(q):
     """``(w, -x, -y, -z)``."""
     q = nx.as_float(q)
-    return q * jnp.asarray([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
+    return jnp.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
 
 
 def quat_inverse(q):
