@@ -80,6 +80,8 @@ class HandGeometry:
             ``"mesh->box"``, ``"cylinder->capsule"``, ``"box"``.
         geom_names: names of those geoms (``geom<id>`` when unnamed).
         body_names: the hand's body names (to check that a geometry fits a hand).
+        body_loops: body index pairs joined by a connect/weld equality (closed
+            linkages, e.g. the Robotiq 2F-85's couplers and followers).
         source: where the geometry came from.
     """
 
@@ -105,6 +107,7 @@ class HandGeometry:
     geom_kinds: tuple[str, ...] = _static()
     geom_names: tuple[str, ...] = _static()
     body_names: tuple[str, ...] = _static()
+    body_loops: tuple[tuple[int, int], ...] = _static(())
     source: str = _static("")
 
     @property
@@ -380,6 +383,13 @@ def hand_geometry(
         pairs = _prune_pairs(m, hand, qa_, qb_, qr_, tuple(qbody), pairs, prune_samples,
                              prune_margin)
 
+    loops = []
+    for e in range(m.neq):
+        if int(m.eq_type[e]) in (int(mujoco.mjtEq.mjEQ_CONNECT), int(mujoco.mjtEq.mjEQ_WELD)):
+            b1, b2 = int(m.eq_obj1id[e]) - 1, int(m.eq_obj2id[e]) - 1
+            if int(m.eq_objtype[e]) == int(obj.mjOBJ_BODY) and b1 >= 0 and b2 >= 0:
+                loops.append((b1, b2))
+
     return HandGeometry(
         capsule_T=jnp.asarray(cT),
         capsule_size=jnp.asarray(cS),
@@ -403,6 +413,7 @@ def hand_geometry(
         geom_kinds=tuple(kinds),
         geom_names=tuple(name(obj.mjOBJ_GEOM, g, "geom") for g in ids),
         body_names=hand.body_names,
+        body_loops=tuple(loops),
         source=source,
     )
 

@@ -1,0 +1,218 @@
+"""Static surface samples on the hand's collision primitives (body frames).
+
+Samples are drawn deterministically: a dense area-proportional pool on each primitive
+(Fibonacci spheres for round parts, grids on flat faces and cylinder walls), points
+inside another primitive of the same body removed (they cannot touch anything first),
+then thinned by farthest-point sampling to the requested count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._geometry import HandGeometry
+
+__all__ = ["SurfaceSamples", "hand_surface_points", "samples_world"]
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class SurfaceSamples:
+    """Points with outward normals on the hand's surface, in their bodies' frames.
+
+    Attributes:
+        points: (P, 3) body-frame points.
+        normals: (P, 3) outward unit normals (body frame).
+        body: (P,) static body index of each point.
+    """
+
+    points: jax.Array
+    normals: jax.Array
+    body: tuple[int, ...] = field(metadata=dict(static=True))
+
+    def __len__(self) -> int:
+        return len(self.body)
+
+
+def _fibonacci(n: int) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    phi = np.pi * (1.0 + 5.0**0.5) * i
+    r = np.sqrt(np.maximum(1.0 - z * z, 0.0))
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+
+
+def _grid(n: int, a: float, b: float) -> np.ndarray:
+    """About n cell centres on [-a, a] x [-b, b], square-ish cells."""
+    na = max(1, int(round(np.sqrt(n * a / max(b, 1e-12)))))
+    nb = max(1, int(round(n / na)))
+    u = (np.arange(na) + 0.5) / na * 2 * a - a
+    v = (np.arange(nb) + 0.5) / nb * 2 * b - b
+    U, V = np.meshgrid(u, v, indexing="ij")
+    return np.stack([U.ravel(), V.ravel()], axis=-1)
+
+
+def primitive_pool(kind: str, size: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """About n surface points and outward normals on a primitive, in its own frame."""
+    if kind == "sphere":
+        u = _fibonacci(max(n, 4))
+        return size[0] * u, u
+    if kind == "capsule":
+        r, h = float(size[0]), float(size[1])
+        a_side, a_caps = 4.0 * np.pi * r * h, 4.0 * np.pi * r * r
+        n_caps = max(8, int(round(n * a_caps / (a_side + a_caps))))
+        u = _fibonacci(n_caps)
+        pts = r * u + np.where(u[:, 2:] >= 0, 1.0, -1.0) * np.array([0.0, 0.0, h])
+        nrm = [u]
+        out = [pts]
+        if h > 0:
+            g = _grid(max(n - n_caps, 4), np.pi * r, h)
+            ang = g[:, 0] / r
+            ring = np.stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)], axis=-1)
+            out.append(r * ring + np.stack([0 * ang, 0 * ang, g[:, 1]], axis=-1))
+            nrm.append(ring)
+        return np.concatenate(out), np.concatenate(nrm)
+    if kind == "box":
+        half = np.asarray(size, np.float64)
+        areas = [half[(k + 1) % 3] * half[(k + 2) % 3] for k in range(3)]
+        total = 2 * sum(areas)
+        pts, nrm = [], []
+        for k in range(3):
+            i, j = (k + 1) % 3, (k + 2) % 3
+            g = _grid(max(1, int(round(n * areas[k] / total))), half[i], half[j])
+            for s in (-1.0, 1.0):
+                p = np.zeros((len(g), 3))
+                p[:, i], p[:, j], p[:, k] = g[:, 0], g[:, 1], s * half[k]
+                nn = np.zeros((len(g), 3))
+                nn[:, k] = s
+                pts.append(p)
+                nrm.append(nn)
+        return np.concatenate(pts), np.concatenate(nrm)
+    raise ValueError(f"unknown primitive {kind!r}")
+
+
+def farthest_point_sampling(x: np.ndarray, k: int) -> np.ndarray:
+    """Indices of k points of x (m, 3) spread by greedy farthest-point sampling, starting
+    from the point farthest from the centroid (deterministic)."""
+    m = len(x)
+    if k >= m:
+        return np.arange(m)
+    idx = [int(np.argmax(np.linalg.norm(x - x.mean(0), axis=1)))]
+    d = np.linalg.norm(x - x[idx[0]], axis=1)
+    for _ in range(k - 1):
+        i = int(np.argmax(d))
+        idx.append(i)
+        d = np.minimum(d, np.linalg.norm(x - x[i], axis=1))
+    return np.array(idx)
+
+
+def _primitives(geom: HandGeometry) -> list[tuple[str, int, np.ndarray, np.ndarray]]:
+    """(kind, body, T_body_prim, size) of every primitive, in capsule, box, sphere order."""
+    out = []
+    cT, cS = np.asarray(geom.capsule_T, np.float64), np.asarray(geom.capsule_size, np.float64)
+    bT, bS = np.asarray(geom.box_T, np.float64), np.asarray(geom.box_size, np.float64)
+    sC = np.asarray(geom.sphere_center, np.float64)
+    sR = np.asarray(geom.sphere_radius, np.float64)
+    for k, b in enumerate(geom.capsule_body):
+        out.append(("capsule", b, cT[k], cS[k]))
+    for k, b in enumerate(geom.box_body):
+        out.append(("box", b, bT[k], bS[k]))
+    for k, b in enumerate(geom.sphere_body):
+        T = np.eye(4)
+        T[:3, 3] = sC[k]
+        out.append(("sphere", b, T, sR[k].reshape(1)))
+    return out
+
+
+def body_sdf_np(geom: HandGeometry, body: int, x: np.ndarray, skip: int = -1,
+                prims: list | None = None) -> np.ndarray:
+    """SDF (m,) of body-frame points x (m, 3) to the union of `body`'s primitives (numpy
+    result; primitive number `skip` in `_primitives` order left out)."""
+    d = np.full(len(x), np.inf)
+    prims = _primitives(geom) if prims is None else prims
+    for k, (kind, b, T, size) in enumerate(prims):
+        if b != body or k == skip:
+            continue
+        xl = (x - T[:3, 3]) @ T[:3, :3]
+        d = np.minimum(d, _primitive_sdf_np(kind, size, xl))
+    return d
+
+
+def _primitive_sdf_np(kind: str, size: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """NumPy twin of `primitive_sdf` (static sampling must not compile JAX per call;
+    tests check the two agree)."""
+    if kind == "sphere":
+        return np.linalg.norm(x, axis=-1) - size[0]
+    if kind == "capsule":
+        z = np.clip(x[..., 2], -size[1], size[1])
+        return np.linalg.norm(x - z[..., None] * np.array([0.0, 0.0, 1.0]), axis=-1) - size[0]
+    q = np.abs(x) - size
+    return np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
+
+
+def body_pools(geom: HandGeometry, n_pool: int) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
+    """Per primitive: (primitive number, body, points (m, 3), normals (m, 3)) in body
+    frames, without points inside another primitive of the same body."""
+    out = []
+    prims = _primitives(geom)
+    for k, (kind, b, T, size) in enumerate(prims):
+        p, nrm = primitive_pool(kind, size, n_pool)
+        p = p @ T[:3, :3].T + T[:3, 3]
+        nrm = nrm @ T[:3, :3].T
+        keep = body_sdf_np(geom, b, p, skip=k, prims=prims) >= -1e-9
+        out.append((k, b, p[keep], nrm[keep]))
+    return out
+
+
+def hand_surface_points(
+    geom: HandGeometry, n_per_geom: int = 32, *, pool: int = 400
+) -> SurfaceSamples:
+    """Static samples on every collision primitive's surface, in body frames.
+
+    For hand-into-object penetration: evaluate the object's SDF at
+    `samples_world(samples, T_world_bodies)`.
+
+    Args:
+        geom: the hand's `HandGeometry`.
+        n_per_geom: samples per primitive (fewer where most of a primitive lies inside
+            another primitive of its body).
+        pool: size of the dense pool each primitive's samples are thinned from.
+
+    Returns:
+        `SurfaceSamples` (float64; cast with ``jnp.asarray(..., dtype)`` if needed).
+    """
+    if n_per_geom < 1:
+        raise ValueError(f"n_per_geom must be at least 1, got {n_per_geom}")
+    pts, nrm, body = [], [], []
+    for _, b, p, n in body_pools(geom, max(pool, 4 * n_per_geom)):
+        if len(p) == 0:
+            continue
+        idx = farthest_point_sampling(p, n_per_geom)
+        pts.append(p[idx])
+        nrm.append(n[idx])
+        body.extend([b] * len(idx))
+    return SurfaceSamples(points=jnp.asarray(np.concatenate(pts)),
+                          normals=jnp.asarray(np.concatenate(nrm)), body=tuple(body))
+
+
+def samples_world(samples: Any, T_world_bodies: Any) -> tuple[jax.Array, jax.Array]:
+    """World points and normals of body-frame samples (`SurfaceSamples` or
+    `ContactCandidates`): ((..., M, 3), (..., M, 3)) for T_world_bodies (..., nb, 4, 4)."""
+    T = jnp.asarray(T_world_bodies)
+    if T.ndim < 3 or T.shape[-2:] != (4, 4):
+        raise ValueError(f"T_world_bodies must have shape (..., n_bodies, 4, 4), got {T.shape}")
+    if samples.body and max(samples.body) >= T.shape[-3]:
+        raise ValueError(
+            f"samples refer to body {max(samples.body)} but T_world_bodies has "
+            f"{T.shape[-3]} bodies: use the forward kinematics of the same hand"
+        )
+    Tm = T[..., np.asarray(samples.body, dtype=np.int64), :, :]  # (..., M, 4, 4)
+    R, t = Tm[..., :3, :3], Tm[..., :3, 3]
+    p = jnp.asarray(samples.points, T.dtype)
+    n = jnp.asarray(samples.normals, T.dtype)
+    return (jnp.einsum("...mij,mj->...mi", R, p) + t, jnp.einsum("...mij,mj->...mi", R, n))
