@@ -77,18 +77,28 @@ def test_thresholds_cover_all_float_dtypes():
 def test_low_precision_dtypes_preserved_and_finite(dt):
     w = jnp.asarray([[0.0, 0.0, 0.0], [0.3, -0.2, 0.1], [PI, 0.0, 0.0]], dtype=dt)
     xi = jnp.concatenate([w, w[::-1]], axis=-1)
-    outs = {
-        "so3_exp": L.so3_exp(w),
-        "so3_log": L.so3_log(L.so3_exp(w)),
-        "jl": L.so3_left_jacobian(w),
-        "jlinv": L.so3_left_jacobian_inverse(w),
-        "se3_exp": L.se3_exp(xi),
-        "se3_log": L.se3_log(L.se3_exp(xi)),
-        "quat": L.quat_exp(w),
-        "quat_log": L.quat_log(L.quat_exp(w)),
-        "slerp": L.quat_slerp(L.quat_exp(w), L.quat_exp(w[::-1]), jnp.asarray(0.5, dt)),
-        "qfm": L.quat_from_matrix(L.so3_exp(w)),
-    }
+
+    @jax.jit  # one compile per dtype for all the functions
+    def all_outputs(w, xi):
+        return {
+            "so3_exp": _lie.so3_exp(w),
+            "so3_log": _lie.so3_log(_lie.so3_exp(w)),
+            "jl": _lie.so3_left_jacobian(w),
+            "jlinv": _lie.so3_left_jacobian_inverse(w),
+            "se3_exp": _lie.se3_exp(xi),
+            "se3_log": _lie.se3_log(_lie.se3_exp(xi)),
+            "quat": _lie.quat_exp(w),
+            "quat_log": _lie.quat_log(_lie.quat_exp(w)),
+            "slerp": _lie.quat_slerp(
+                _lie.quat_exp(w), _lie.quat_exp(w[::-1]), jnp.asarray(0.5, dt)
+            ),
+            "qfm": _lie.quat_from_matrix(_lie.so3_exp(w)),
+            "euler": _lie.matrix_to_euler_zyz(_lie.so3_exp(w)),
+            "rpy": _lie.matrix_to_rpy(_lie.so3_exp(w)),
+            "screw": _lie.screw_to_twist(_lie.twist_to_screw(xi)),
+        }
+
+    outs = all_outputs(w, xi)
     for name, out in outs.items():
         assert out.dtype == dt, name
         assert np.all(np.isfinite(np.asarray(out, np.float32))), name
@@ -127,22 +137,25 @@ F32_CASES = {
     ),
     "quat_exp": lambda w, v: L.quat_exp(w),
     "quat_exp_vector": lambda w, v: L.quat_exp(w)[1:],
-    "quat_log": lambda w, v: L.quat_log(L.quat_exp(w.astype(jnp.float64)).astype(w.dtype)),
+    "quat_log": lambda w, v: L.quat_log(
+        L.quat_exp(w.astype(jnp.float64)).astype(w.dtype)
+    ),
 }
 
 
 def test_float32_matches_float64_at_small_angles(rng):
     axis = unit(rng)
     v = np.asarray([0.3, -1.2, 0.7])
+    run_all = jax.jit(lambda w, v: {k: f(w, v) for k, f in F32_CASES.items()})
     worst = {}
     for theta in SMALL_THETAS:
         w32 = jnp.asarray(axis * theta, jnp.float32)
         v32 = jnp.asarray(v, jnp.float32)
-        for name, f in F32_CASES.items():
-            out = f(w32, v32)
-            assert out.dtype == jnp.float32, name
-            ref = f(w32.astype(jnp.float64), v32.astype(jnp.float64))
-            worst[name] = max(worst.get(name, 0.0), relerr(out, ref))
+        out = run_all(w32, v32)
+        ref = run_all(w32.astype(jnp.float64), v32.astype(jnp.float64))
+        for name in F32_CASES:
+            assert out[name].dtype == jnp.float32, name
+            worst[name] = max(worst.get(name, 0.0), relerr(out[name], ref[name]))
     bad = {k: e for k, e in worst.items() if not e < TOL32_REL}
     assert not bad, f"float32 relative errors above {TOL32_REL}: {bad}"
 
@@ -169,7 +182,9 @@ def test_so3_against_scipy(rng):
     np.testing.assert_allclose(R, Rotation.from_rotvec(w).as_matrix(), atol=TOL64)
     np.testing.assert_allclose(L.so3_log(R), w, atol=1e-10)
     np.testing.assert_allclose(
-        L.rodrigues(w / np.linalg.norm(w, axis=-1, keepdims=True), np.linalg.norm(w, axis=-1)),
+        L.rodrigues(
+            w / np.linalg.norm(w, axis=-1, keepdims=True), np.linalg.norm(w, axis=-1)
+        ),
         R,
         atol=TOL64,
     )
@@ -196,8 +211,12 @@ def test_quaternions_against_scipy(rng):
     np.testing.assert_allclose(
         L.quat_to_matrix(L.quat_exp(rot.as_rotvec())), rot.as_matrix(), atol=TOL64
     )
-    np.testing.assert_allclose(L.quat_mul(q, L.quat_inverse(q)), np.tile([1.0, 0, 0, 0], (16, 1)), atol=TOL64)
-    np.testing.assert_allclose(L.quat_inverse(2 * q), 0.5 * np.asarray(L.quat_conjugate(q)), atol=TOL64)
+    np.testing.assert_allclose(
+        L.quat_mul(q, L.quat_inverse(q)), np.tile([1.0, 0, 0, 0], (16, 1)), atol=TOL64
+    )
+    np.testing.assert_allclose(
+        L.quat_inverse(2 * q), 0.5 * np.asarray(L.quat_conjugate(q)), atol=TOL64
+    )
 
 
 def test_quat_from_matrix_every_branch_and_near_pi(rng):
@@ -214,7 +233,9 @@ def test_quat_from_matrix_every_branch_and_near_pi(rng):
 
 
 def test_quat_canonical_tie_breaks():
-    q = jnp.asarray([[0.0, -1, 0, 0], [0, 0, -1, 0], [0, 0, 0, -1], [0, 0, 1, -1], [-1, 0, 0, 0]])
+    q = jnp.asarray(
+        [[0.0, -1, 0, 0], [0, 0, -1, 0], [0, 0, 0, -1], [0, 0, 1, -1], [-1, 0, 0, 0]]
+    )
     out = np.asarray(L.quat_canonical(q))
     np.testing.assert_array_equal(
         out, [[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0, 0, 1, -1], [1, 0, 0, 0]]
@@ -256,16 +277,22 @@ def test_group_axioms(rng):
     c = L.se3_compose
     np.testing.assert_allclose(c(c(T1, T2), T3), c(T1, c(T2, T3)), atol=TOL64)
     np.testing.assert_allclose(c(T1, np.eye(4)), T1, atol=0)
-    np.testing.assert_allclose(c(T1, L.se3_inverse(T1)), np.tile(np.eye(4), (4, 1, 1)), atol=TOL64)
+    np.testing.assert_allclose(
+        c(T1, L.se3_inverse(T1)), np.tile(np.eye(4), (4, 1, 1)), atol=TOL64
+    )
     np.testing.assert_allclose(L.se3_inverse(T1), np.linalg.inv(T1), atol=1e-12)
     assert np.abs(np.asarray(c(T1, T2) - c(T2, T1))).max() > 1e-3  # not commutative
-    R1, R2 = T1[:, :3, :3], T2[:, :3, :3]
-    np.testing.assert_allclose(L.so3_compose(R1, L.so3_inverse(R1)), np.tile(np.eye(3), (4, 1, 1)), atol=TOL64)
+    R1 = T1[:, :3, :3]
+    np.testing.assert_allclose(
+        L.so3_compose(R1, L.so3_inverse(R1)), np.tile(np.eye(3), (4, 1, 1)), atol=TOL64
+    )
     p = rng.normal(size=(4, 3))
     np.testing.assert_allclose(
         L.se3_apply(c(T1, T2), p), L.se3_apply(T1, L.se3_apply(T2, p)), atol=TOL64
     )
-    np.testing.assert_allclose(L.so3_apply(R1, p), np.einsum("nij,nj->ni", R1, p), atol=TOL64)
+    np.testing.assert_allclose(
+        L.so3_apply(R1, p), np.einsum("nij,nj->ni", R1, p), atol=TOL64
+    )
     np.testing.assert_allclose(L.make_transform(R1, T1[:, :3, 3]), T1, atol=0)
     xi = rng.normal(size=(4, 6))
     np.testing.assert_allclose(L.vee6(L.hat6(xi)), xi, atol=0)
@@ -284,8 +311,12 @@ def test_adjoint_identities(rng):
         atol=1e-11,
     )
     np.testing.assert_allclose(L.adjoint_inverse(T), np.linalg.inv(Ad), atol=1e-12)
-    np.testing.assert_allclose(L.adjoint_inverse(T), L.adjoint(L.se3_inverse(T)), atol=TOL64)
-    np.testing.assert_allclose(L.adjoint(T @ T2), Ad @ np.asarray(L.adjoint(T2)), atol=1e-12)
+    np.testing.assert_allclose(
+        L.adjoint_inverse(T), L.adjoint(L.se3_inverse(T)), atol=TOL64
+    )
+    np.testing.assert_allclose(
+        L.adjoint(T @ T2), Ad @ np.asarray(L.adjoint(T2)), atol=1e-12
+    )
 
 
 def test_left_jacobian_definition(rng):
@@ -297,7 +328,9 @@ def test_left_jacobian_definition(rng):
         J = jax.jacfwd(f)(jnp.zeros(3))
         np.testing.assert_allclose(L.so3_left_jacobian(w), J, atol=1e-10)
         np.testing.assert_allclose(
-            L.so3_left_jacobian_inverse(w) @ L.so3_left_jacobian(w), np.eye(3), atol=1e-12
+            L.so3_left_jacobian_inverse(w) @ L.so3_left_jacobian(w),
+            np.eye(3),
+            atol=1e-12,
         )
 
 
@@ -315,21 +348,30 @@ def test_no_nan_at_exact_zeros_pi_and_empty():
     for i, o in enumerate(outs):
         assert np.all(np.isfinite(o)), i
     np.testing.assert_allclose(np.abs(L.so3_log(Rpi)), [0, PI, 0], atol=1e-12)
-    # Derivatives at the same points (one-sided at pi, but finite), in one compiled call.
+    # Derivatives at the same points (one-sided at pi, but finite), in one compiled
+    # call.
     Tpi = L.make_transform(Rpi, jnp.ones(3))
 
     def f(R, xi, T, q):
-        return L.so3_log(R), L.se3_exp(xi), L.se3_log(T), L.quat_from_matrix(R), L.quat_log(q)
+        return (
+            L.so3_log(R),
+            L.se3_exp(xi),
+            L.se3_log(T),
+            L.quat_from_matrix(R),
+            L.quat_log(q),
+        )
 
-    args = (jnp.stack([jnp.eye(3), Rpi]), jnp.zeros((2, 6)), jnp.stack([jnp.eye(4), Tpi]),
-            jnp.zeros((2, 4)))  # fmt: skip
+    R2 = jnp.stack([jnp.eye(3), Rpi])
+    args = (R2, jnp.zeros((2, 6)), jnp.stack([jnp.eye(4), Tpi]), jnp.zeros((2, 4)))
     for jac in (jax.jacfwd, jax.jacrev):
         leaves = jax.tree_util.tree_leaves(jax.jit(jac(f, argnums=(0, 1, 2, 3)))(*args))
         assert all(np.all(np.isfinite(x)) for x in leaves), jac.__name__
     # Zero-length batches.
     assert L.so3_exp(jnp.zeros((0, 3))).shape == (0, 3, 3)
     assert L.se3_log(jnp.zeros((0, 4, 4))).shape == (0, 6)
-    assert L.quat_slerp(jnp.zeros((0, 4)), jnp.zeros((0, 4)), jnp.zeros((0,))).shape == (0, 4)
+    assert L.quat_slerp(
+        jnp.zeros((0, 4)), jnp.zeros((0, 4)), jnp.zeros((0,))
+    ).shape == (0, 4)
 
 
 # ------------------------------------------------------------------ derivatives (x64)
@@ -392,8 +434,8 @@ def test_grads_logs_one_sided_at_pi():
     """At exactly pi the log has two valid values; along the manifold from below the
     derivative of log(exp(w)) is the identity (checked with a one-sided difference)."""
     d = jnp.asarray(_AX)
-    f = lambda s: _lie.so3_log(_lie.so3_exp(d * s))  # noqa: E731
-    g = jax.jacfwd(f)(jnp.asarray(PI))
+    f = jax.jit(lambda s: _lie.so3_log(_lie.so3_exp(d * s)))
+    g = jax.jit(jax.jacfwd(f))(jnp.asarray(PI))
     np.testing.assert_allclose(np.abs(np.asarray(g)), np.abs(_AX), atol=1e-8)
     h = 1e-6
     one_sided = (f(PI) - f(PI - h)) / h
@@ -406,7 +448,13 @@ def test_grads_logs_one_sided_at_pi():
 
 def test_se3_log_gradient_finite_at_identity():
     """jaxlie's jlog is NaN here; a metric through se3_log must differentiate."""
-    g = jax.jit(jax.grad(lambda T: jnp.sum(L.se3_log(T) ** 2)))(jnp.eye(4))
+
+    @jax.jit
+    def grads(T, xi):
+        g = jax.grad(lambda T: jnp.sum(_lie.se3_log(T) ** 2))(T)
+        g2 = jax.grad(lambda xi: jnp.sum(_lie.se3_log(_lie.se3_exp(xi))))(xi)
+        return g, g2
+
+    g, g2 = grads(jnp.eye(4), jnp.zeros(6))
     assert np.all(np.isfinite(g))
-    g2 = jax.jit(jax.grad(lambda xi: jnp.sum(L.se3_log(L.se3_exp(xi)))))(jnp.zeros(6))
     np.testing.assert_allclose(g2, np.ones(6), atol=1e-12)

@@ -63,9 +63,12 @@ def test_rpy_against_scipy(rng):
     e = rng.uniform(-PI, PI, size=(16, 3))
     e[:, 1] *= 0.5
     R = np.asarray(L.rpy_to_matrix(e))
-    # Fixed axes x, y, z = SciPy extrinsic "xyz" = intrinsic "ZYX" with (yaw, pitch, roll).
+    # Fixed axes x, y, z = SciPy extrinsic "xyz" = intrinsic "ZYX" with (yaw, pitch,
+    # roll).
     np.testing.assert_allclose(R, Rotation.from_euler("xyz", e).as_matrix(), atol=TOL64)
-    np.testing.assert_allclose(R, Rotation.from_euler("ZYX", e[:, ::-1]).as_matrix(), atol=TOL64)
+    np.testing.assert_allclose(
+        R, Rotation.from_euler("ZYX", e[:, ::-1]).as_matrix(), atol=TOL64
+    )
     np.testing.assert_allclose(L.matrix_to_rpy(R), e, atol=1e-10)
     np.testing.assert_allclose(L.rpy_to_matrix(*e.T), R, atol=0)
 
@@ -79,10 +82,18 @@ def test_euler_singularities_defined_and_reproduce_R(dt):
         R = L.euler_zyz_to_matrix(jnp.asarray([a, b, c], dt))
         out = L.matrix_to_euler_zyz(R)
         assert out.dtype == dt
-        np.testing.assert_allclose(L.euler_zyz_to_matrix(out), R, atol=tol, err_msg=str(b))
-    out = np.asarray(L.matrix_to_euler_zyz(jnp.asarray(L.euler_zyz_to_matrix(jnp.asarray([a, 0.0, c])))))
+        np.testing.assert_allclose(
+            L.euler_zyz_to_matrix(out), R, atol=tol, err_msg=str(b)
+        )
+    out = np.asarray(
+        L.matrix_to_euler_zyz(
+            jnp.asarray(L.euler_zyz_to_matrix(jnp.asarray([a, 0.0, c])))
+        )
+    )
     np.testing.assert_allclose(out, [a + c, 0, 0], atol=TOL64)  # all rotation into a
-    out = np.asarray(L.matrix_to_euler_zyz(L.euler_zyz_to_matrix(jnp.asarray([a, PI, c]))))
+    out = np.asarray(
+        L.matrix_to_euler_zyz(L.euler_zyz_to_matrix(jnp.asarray([a, PI, c])))
+    )
     np.testing.assert_allclose(out, [a - c, PI, 0], atol=TOL64)
     # RPY at and next to pitch = +-pi/2.
     for p in (PI / 2, PI / 2 - 1e-9, PI / 2 - 1e-5, -PI / 2, -PI / 2 + 1e-9):
@@ -94,7 +105,9 @@ def test_euler_singularities_defined_and_reproduce_R(dt):
     out = np.asarray(L.matrix_to_rpy(L.rpy_to_matrix(jnp.asarray([a, -PI / 2, c]))))
     np.testing.assert_allclose(out, [a + c, -PI / 2, 0], atol=TOL64)
     # Identity: all zeros, finite derivatives.
-    np.testing.assert_array_equal(L.matrix_to_euler_zyz(jnp.eye(3, dtype=dt)), np.zeros(3))
+    np.testing.assert_array_equal(
+        L.matrix_to_euler_zyz(jnp.eye(3, dtype=dt)), np.zeros(3)
+    )
     for f in (L.matrix_to_euler_zyz, L.matrix_to_rpy):
         assert np.all(np.isfinite(jax.jacrev(f)(jnp.eye(3, dtype=dt))))
 
@@ -104,15 +117,21 @@ def test_axis_angle(rng):
     R = Rotation.from_rotvec(w).as_matrix()
     axis, angle = L.matrix_to_axis_angle(R)
     np.testing.assert_allclose(angle, np.linalg.norm(w, axis=-1), atol=1e-10)
-    np.testing.assert_allclose(np.asarray(axis) * np.asarray(angle)[:, None], w, atol=1e-10)
+    np.testing.assert_allclose(
+        np.asarray(axis) * np.asarray(angle)[:, None], w, atol=1e-10
+    )
     np.testing.assert_allclose(L.axis_angle_to_matrix(3 * axis, angle), R, atol=TOL64)
     axis0, angle0 = L.matrix_to_axis_angle(jnp.eye(3))
     np.testing.assert_array_equal(axis0, [0.0, 0, 1])
     assert angle0 == 0
-    axis_pi, angle_pi = L.matrix_to_axis_angle(Rotation.from_rotvec([0, 0, PI]).as_matrix())
+    axis_pi, angle_pi = L.matrix_to_axis_angle(
+        Rotation.from_rotvec([0, 0, PI]).as_matrix()
+    )
     np.testing.assert_allclose(np.abs(axis_pi), [0, 0, 1], atol=TOL64)
     np.testing.assert_allclose(angle_pi, PI, atol=TOL64)
-    assert np.all(np.isfinite(jax.jacrev(lambda x: L.matrix_to_axis_angle(x)[0])(jnp.eye(3))))
+    assert np.all(
+        np.isfinite(jax.jacrev(lambda x: L.matrix_to_axis_angle(x)[0])(jnp.eye(3)))
+    )
 
 
 # ------------------------------------------------------------------ twists and screws
@@ -123,7 +142,9 @@ def test_revolute_and_prismatic_twists(rng):
     xi = np.asarray(L.revolute_twist(w, q))
     np.testing.assert_allclose(xi[:, :3], -np.cross(w, q), atol=0)
     T = L.se3_exp(xi * 0.7)
-    np.testing.assert_allclose(L.se3_apply(T, q), q, atol=TOL64)  # axis points are fixed
+    np.testing.assert_allclose(
+        L.se3_apply(T, q), q, atol=TOL64
+    )  # axis points are fixed
     np.testing.assert_allclose(L.se3_apply(T, q + 2 * w), q + 2 * w, atol=TOL64)
     v = rng.normal(size=(4, 3))
     Tp = np.asarray(L.se3_exp(L.prismatic_twist(v)))
@@ -137,17 +158,21 @@ def test_screw_round_trip_and_chasles(rng):
     assert isinstance(s, L.Screw)
     np.testing.assert_allclose(L.screw_to_twist(s), xi, atol=1e-12)
     w, v = xi[:, 3:], xi[:, :3]
-    np.testing.assert_allclose(s.pitch, np.sum(w * v, -1) / np.sum(w * w, -1), atol=TOL64)
+    np.testing.assert_allclose(
+        s.pitch, np.sum(w * v, -1) / np.sum(w * w, -1), atol=TOL64
+    )
     np.testing.assert_allclose(s.magnitude, np.linalg.norm(w, axis=-1), atol=TOL64)
-    # Chasles: the motion is a rotation by M about the axis plus h M along it, and a point
-    # of the axis moves along the axis only.
+    # Chasles: the motion is a rotation by M about the axis plus h M along it, and a
+    # point of the axis moves along the axis only.
     T = np.asarray(L.se3_exp(xi))
     moved = np.asarray(L.se3_apply(T, s.point))
     shift = np.asarray(s.pitch * s.magnitude)[:, None] * np.asarray(s.direction)
     np.testing.assert_allclose(moved, np.asarray(s.point) + shift, atol=1e-10)
     # Pytree: jit and tree_map work.
     s2 = jax.jit(L.twist_to_screw)(xi)
-    jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, atol=1e-14), s, s2)
+    jax.tree_util.tree_map(
+        lambda a, b: np.testing.assert_allclose(a, b, atol=1e-14), s, s2
+    )
 
 
 def test_screw_pure_translation_and_zero():
@@ -181,20 +206,30 @@ def test_velocities_and_composition(rng):
     tbc, dtbc = jax.jvp(T_bc, (t0,), (jnp.ones(()),))
     Vs_ab, Vb_ab = L.spatial_velocity(tab, dtab), L.body_velocity(tab, dtab)
     np.testing.assert_allclose(Vs_ab, xi_ab, atol=1e-12)  # d/dt exp(t xi) T0 = xi^ T
-    np.testing.assert_allclose(np.einsum("nij,nj->ni", L.adjoint(tab), Vb_ab), Vs_ab, atol=1e-12)
+    np.testing.assert_allclose(
+        np.einsum("nij,nj->ni", L.adjoint(tab), Vb_ab), Vs_ab, atol=1e-12
+    )
     Vb_bc = L.body_velocity(tbc, dtbc)
     np.testing.assert_allclose(Vb_bc, xi_bc, atol=1e-12)
     Vs_bc = L.spatial_velocity(tbc, dtbc)
-    tac, dtac = jax.jvp(lambda t: L.se3_compose(T_ab(t), T_bc(t)), (t0,), (jnp.ones(()),))
-    np.testing.assert_allclose(
-        L.compose_spatial_velocity(tab, Vs_ab, Vs_bc), L.spatial_velocity(tac, dtac), atol=1e-11
+    tac, dtac = jax.jvp(
+        lambda t: L.se3_compose(T_ab(t), T_bc(t)), (t0,), (jnp.ones(()),)
     )
     np.testing.assert_allclose(
-        L.compose_body_velocity(tbc, Vb_ab, Vb_bc), L.body_velocity(tac, dtac), atol=1e-11
+        L.compose_spatial_velocity(tab, Vs_ab, Vs_bc),
+        L.spatial_velocity(tac, dtac),
+        atol=1e-11,
+    )
+    np.testing.assert_allclose(
+        L.compose_body_velocity(tbc, Vb_ab, Vb_bc),
+        L.body_velocity(tac, dtac),
+        atol=1e-11,
     )
     # V^b_ab = -V^s_ba.
     tba, dtba = jax.jvp(lambda t: L.se3_inverse(T_ab(t)), (t0,), (jnp.ones(()),))
-    np.testing.assert_allclose(Vb_ab, -np.asarray(L.spatial_velocity(tba, dtba)), atol=1e-11)
+    np.testing.assert_allclose(
+        Vb_ab, -np.asarray(L.spatial_velocity(tba, dtba)), atol=1e-11
+    )
 
 
 # -------------------------------------------------------------------------- wrenches
@@ -203,7 +238,9 @@ def test_velocities_and_composition(rng):
 def test_wrench_transform_preserves_power(rng):
     T_ba = rand_T(rng, 5)
     F_b, V_a = rng.normal(size=(5, 6)), rng.normal(size=(5, 6))
-    V_b = np.einsum("nij,nj->ni", L.adjoint(T_ba), V_a)  # twist from A- to B-coordinates
+    V_b = np.einsum(
+        "nij,nj->ni", L.adjoint(T_ba), V_a
+    )  # twist from A- to B-coordinates
     F_a = L.wrench_transform(T_ba, F_b)
     np.testing.assert_allclose(L.power(F_a, V_a), L.power(F_b, V_b), atol=1e-12)
     # Explicit form: force rotated, moment about A's origin.
@@ -224,11 +261,18 @@ def test_reciprocal_complement(rng):
     assert L.reciprocal_complement(S3).shape == (6, 4)
     # Under jit the rank is static (assumed full unless given).
     assert jax.jit(_lie.reciprocal_complement)(S).shape == (6, 4)
-    assert jax.jit(_lie.reciprocal_complement, static_argnames="rank")(S3, rank=2).shape == (6, 4)
-    # A revolute joint's twist: the reciprocal wrenches include every force through the axis.
-    xi = np.asarray(L.revolute_twist(jnp.asarray([0.0, 0, 1]), jnp.asarray([1.0, 0, 0])))
+    assert jax.jit(_lie.reciprocal_complement, static_argnames="rank")(
+        S3, rank=2
+    ).shape == (6, 4)
+    # A revolute joint's twist: the reciprocal wrenches include every force through the
+    # axis.
+    xi = np.asarray(
+        L.revolute_twist(jnp.asarray([0.0, 0, 1]), jnp.asarray([1.0, 0, 0]))
+    )
     C1 = np.asarray(L.reciprocal_complement(xi[:, None]))
-    F = np.asarray([0.0, 1.0, 0, 0, 0, 1.0])  # force along y through (1, 0, 0): tau = p x f
+    F = np.asarray(
+        [0.0, 1.0, 0, 0, 0, 1.0]
+    )  # force along y through (1, 0, 0): tau = p x f
     np.testing.assert_allclose(C1 @ (C1.T @ F), F, atol=1e-12)
     assert L.reciprocal_complement(rng.normal(size=(3, 6, 1))).shape == (3, 6, 5)
 
@@ -243,7 +287,9 @@ _BATCH_FUNCS = {
     "se3_log": (L.se3_log, (2,), lambda r, b: (L.se3_exp(r.normal(size=b + (6,))),)),
     "adjoint": (L.adjoint, (2,), lambda r, b: (L.se3_exp(r.normal(size=b + (6,))),)),
     "quat_from_matrix": (
-        L.quat_from_matrix, (2,), lambda r, b: (L.so3_exp(r.normal(size=b + (3,))),)
+        L.quat_from_matrix,
+        (2,),
+        lambda r, b: (L.so3_exp(r.normal(size=b + (3,))),),
     ),
     "quat_slerp": (
         L.quat_slerp,
@@ -255,7 +301,9 @@ _BATCH_FUNCS = {
         ),
     ),
     "matrix_to_euler_zyz": (
-        L.matrix_to_euler_zyz, (2,), lambda r, b: (L.so3_exp(r.normal(size=b + (3,))),)
+        L.matrix_to_euler_zyz,
+        (2,),
+        lambda r, b: (L.so3_exp(r.normal(size=b + (3,))),),
     ),
     "se3_apply": (
         L.se3_apply,
@@ -290,11 +338,20 @@ def test_leading_axes_broadcast(rng):
     p = rng.normal(size=(4, 3))
     out = np.asarray(L.se3_apply(T, p))
     assert out.shape == (3, 4, 3)
-    np.testing.assert_allclose(out[2, 1], np.asarray(L.se3_apply(T[2, 0], p[1])), atol=1e-14)
+    np.testing.assert_allclose(
+        out[2, 1], np.asarray(L.se3_apply(T[2, 0], p[1])), atol=1e-14
+    )
     q0 = L.quat_exp(rng.normal(size=(2, 1, 3)))
-    assert L.quat_slerp(q0, L.quat_exp(rng.normal(size=(5, 3))), rng.uniform(size=(5,))).shape == (2, 5, 4)
+    assert L.quat_slerp(
+        q0, L.quat_exp(rng.normal(size=(5, 3))), rng.uniform(size=(5,))
+    ).shape == (2, 5, 4)
     assert L.se3_compose(T, np.eye(4)).shape == (3, 1, 4, 4)
-    assert L.compose_spatial_velocity(T, np.zeros(6), np.ones((7, 1, 1, 6))).shape == (7, 3, 1, 6)
+    assert L.compose_spatial_velocity(T, np.zeros(6), np.ones((7, 1, 1, 6))).shape == (
+        7,
+        3,
+        1,
+        6,
+    )
     assert L.power(np.ones((2, 6)), np.ones(6)).shape == (2,)
     assert L.make_transform(np.eye(3), np.zeros((5, 3))).shape == (5, 4, 4)
 
@@ -302,4 +359,6 @@ def test_leading_axes_broadcast(rng):
 def test_jit_and_vmap(rng):
     xi = jnp.asarray(rng.normal(size=(4, 6)))
     f = jax.jit(lambda x: L.se3_log(L.se3_exp(x)))
-    np.testing.assert_allclose(f(xi), jax.vmap(lambda x: L.se3_log(L.se3_exp(x)))(xi), atol=1e-12)
+    np.testing.assert_allclose(
+        f(xi), jax.vmap(lambda x: L.se3_log(L.se3_exp(x)))(xi), atol=1e-12
+    )

@@ -1,5 +1,6 @@
 """SO(3)/SE(3) toolkit (theory.md section 1): rotations, quaternions, Euler angles,
-twists, screws, adjoints, velocities and wrenches, as pure batched ``jax.numpy`` functions.
+twists, screws, adjoints, velocities and wrenches, as pure batched ``jax.numpy``
+functions.
 
 Conventions (theory.md, binding): twist ``(v, w)`` and wrench ``(f, tau)`` linear part
 first; quaternions ``(w, x, y, z)``; ``Ad_T = [[R, hat(p) R], [0, R]]``; transforms are
@@ -48,13 +49,13 @@ from ._se3 import spatial_velocity as spatial_velocity
 from ._se3 import vee6 as vee6
 from ._so3 import hat as hat
 from ._so3 import rodrigues as rodrigues
+from ._so3 import so3_apply as so3_apply
 from ._so3 import so3_compose as so3_compose
 from ._so3 import so3_exp as so3_exp
 from ._so3 import so3_inverse as so3_inverse
 from ._so3 import so3_left_jacobian as so3_left_jacobian
 from ._so3 import so3_left_jacobian_inverse as so3_left_jacobian_inverse
 from ._so3 import so3_log as so3_log
-from ._so3 import so3_apply as so3_apply
 from ._so3 import vee as vee
 from ._wrench import power as power
 from ._wrench import reciprocal_complement as reciprocal_complement

@@ -2,14 +2,15 @@
 
 Angles are stacked in the last axis, ``(*batch, 3)``, in the order of the function name:
 
-- ``euler_zyz``: ``(a, b, c)`` with ``R = Rz(a) Ry(b) Rz(c)`` (rotations about the moving,
-  i.e. intrinsic, axes; SciPy ``Rotation.from_euler("ZYZ", [a, b, c])``).
-- ``rpy``: ``(roll, pitch, yaw)`` with ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (rotations about
-  the fixed axes x, then y, then z; SciPy ``from_euler("xyz", [roll, pitch, yaw])``).
+- ``euler_zyz``: ``(a, b, c)`` with ``R = Rz(a) Ry(b) Rz(c)`` (rotations about the
+  moving, i.e. intrinsic, axes; SciPy ``Rotation.from_euler("ZYZ", [a, b, c])``).
+- ``rpy``: ``(roll, pitch, yaw)`` with ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (rotations
+  about the fixed axes x, then y, then z; SciPy ``from_euler("xyz", [roll, pitch,
+  yaw])``).
 
 Conditioning near the singularity: for ZYZ the entries ``(R02, R12) = sin b (cos a, sin
-a)`` fix ``a`` to ``eps / sin b``, which is what they need; but ``c`` from the other small
-entries would spoil ``a + c``, on which the large entries depend. So the half sum
+a)`` fix ``a`` to ``eps / sin b``, which is what they need; but ``c`` from the other
+small entries would spoil ``a + c``, on which the large entries depend. So the half sum
 ``a + c`` is read from the large block (``R00 + R11 = (1 + cos b) cos(a + c)``, ...),
 or for ``b`` near pi the half difference ``a - c`` (``R11 - R00 = (1 - cos b) cos(a -
 c)``), and ``c`` follows from it. The returned angles then reproduce R to a few ulps
@@ -25,8 +26,8 @@ all of the rotation about the merged axis goes into the *first* stacked angle an
 - RPY, ``pitch = +pi/2``: ``R`` depends on ``roll - yaw`` -> ``(roll - yaw, pi/2, 0)``;
   ``pitch = -pi/2``: on ``roll + yaw`` -> ``(roll + yaw, -pi/2, 0)``.
 
-Returned ranges: ZYZ ``a, c`` in ``(-pi, pi]``, ``b`` in ``[0, pi]``; RPY roll and yaw in
-``(-pi, pi]``, pitch in ``[-pi/2, pi/2]``.
+Returned ranges: ZYZ ``a, c`` in ``(-pi, pi]``, ``b`` in ``[0, pi]``; RPY roll and yaw
+in ``(-pi, pi]``, pitch in ``[-pi/2, pi/2]``.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ _DEFAULT_AXIS = (0.0, 0.0, 1.0)
 
 
 def _rot(axis: int, t):
-    """Elementary rotation about coordinate axis 0, 1 or 2, ``(*batch) -> (*batch, 3, 3)``."""
+    """Rotation about coordinate axis 0, 1 or 2: ``(*batch) -> (*batch, 3, 3)``."""
     c, s = jnp.cos(t), jnp.sin(t)
     o, i = jnp.zeros_like(t), jnp.ones_like(t)
     if axis == 0:
@@ -65,8 +66,8 @@ def _stacked(first, second, third):
 def euler_zyz_to_matrix(a, b=None, c=None):
     """``R = Rz(a) Ry(b) Rz(c)``.
 
-    Call as ``euler_zyz_to_matrix(angles)`` with ``angles (*batch, 3) = (a, b, c)``, or as
-    ``euler_zyz_to_matrix(a, b, c)`` with three ``(*batch)`` arrays.
+    Call as ``euler_zyz_to_matrix(angles)`` with ``angles (*batch, 3) = (a, b, c)``, or
+    as ``euler_zyz_to_matrix(a, b, c)`` with three ``(*batch)`` arrays.
 
     Returns:
       ``(*batch, 3, 3)``.
@@ -100,8 +101,8 @@ def matrix_to_euler_zyz(R):
 def rpy_to_matrix(roll, pitch=None, yaw=None):
     """``R = Rz(yaw) Ry(pitch) Rx(roll)`` (fixed axes x, y, z).
 
-    Call as ``rpy_to_matrix(angles)`` with ``angles (*batch, 3) = (roll, pitch, yaw)``, or
-    as ``rpy_to_matrix(roll, pitch, yaw)`` with three ``(*batch)`` arrays.
+    Call as ``rpy_to_matrix(angles)`` with ``angles (*batch, 3) = (roll, pitch, yaw)``,
+    or as ``rpy_to_matrix(roll, pitch, yaw)`` with three ``(*batch)`` arrays.
     """
     r, p, y = _stacked(roll, pitch, yaw)
     return _rot(2, y) @ _rot(1, p) @ _rot(0, r)
@@ -132,7 +133,9 @@ def matrix_to_rpy(R):
 
 def _wrap(x):
     """Wrap an angle in ``(-3 pi, 3 pi]`` into ``(-pi, pi]``."""
-    return jnp.where(x > jnp.pi, x - 2 * jnp.pi, jnp.where(x <= -jnp.pi, x + 2 * jnp.pi, x))
+    return jnp.where(
+        x > jnp.pi, x - 2 * jnp.pi, jnp.where(x <= -jnp.pi, x + 2 * jnp.pi, x)
+    )
 
 
 def axis_angle_to_matrix(axis, angle):
@@ -152,7 +155,7 @@ def axis_angle_to_matrix(axis, angle):
 
 
 def matrix_to_axis_angle(R):
-    """``(axis, angle)`` of R: unit ``axis (*batch, 3)``, ``angle (*batch)`` in ``[0, pi]``.
+    """``(axis, angle)`` of R: unit ``axis (*batch, 3)``, ``angle (*batch)`` in [0, pi].
 
     At angle 0 the axis is defined as ``(0, 0, 1)``; at angle pi it is one of the two
     opposite valid axes (see ``so3_log``).

@@ -1,19 +1,19 @@
 """Numerical helpers shared by the lie modules: dtypes, thresholds, safe operations.
 
-Every formula of this package that divides by an angle (``sin(t)/t``, ``(1 - cos t)/t^2``,
-...) is written the same way (style.md 7.2):
+Every formula of this package that divides by an angle (``sin(t)/t``, ``(1 - cos
+t)/t^2``, ...) is written the same way (style.md 7.2):
 
 1. a *dtype-keyed threshold* decides between a Taylor series and the closed form;
 2. the *double where* swaps a harmless value into the closed form's input **before** the
-   singular operation, so that neither its value nor its derivative (at any order) can be
-   NaN/inf where the series is selected (``where(c, a, b)`` has gradient
+   singular operation, so that neither its value nor its derivative (at any order) can
+   be NaN/inf where the series is selected (``where(c, a, b)`` has gradient
    ``where(c, da, db)``, and ``0 * nan`` is ``nan``);
-3. the series are written in the squared angle ``t2 = |w|^2``, which is smooth at 0, so no
-   ``sqrt`` is ever differentiated at 0.
+3. the series are written in the squared angle ``t2 = |w|^2``, which is smooth at 0, so
+   no ``sqrt`` is ever differentiated at 0.
 
-The thresholds cover float16, bfloat16, float32 and float64 (jaxlie's two-entry table raises
-``KeyError`` on bfloat16); any other inexact dtype falls back to a rule derived from its
-machine epsilon.
+The thresholds cover float16, bfloat16, float32 and float64 (jaxlie's two-entry table
+raises ``KeyError`` on bfloat16); any other inexact dtype falls back to a rule derived
+from its machine epsilon.
 """
 
 from __future__ import annotations
@@ -48,8 +48,8 @@ SMALL_HALF_TAN_SQ = {
 }
 
 # sin(beta) (Euler ZYZ) / cos(pitch) (RPY) below which the Euler angles are treated as
-# singular (gimbal lock). Treating a nonsingular R as singular costs an error of the order
-# of this bound in the reconstructed R, so it is a few ulps.
+# singular (gimbal lock). Treating a nonsingular R as singular costs an error of the
+# order of this bound in the reconstructed R, so it is a few ulps.
 EULER_SINGULAR = {
     _F16: 4e-3,
     _BF16: 3e-2,
@@ -99,7 +99,8 @@ def broadcast_batch(*pairs) -> list[jnp.ndarray]:
     """Broadcast the leading (batch) axes of several arrays numpy-style.
 
     Args:
-      *pairs: ``(array, core_ndim)`` tuples; the last ``core_ndim`` axes of each array are
+      *pairs: ``(array, core_ndim)`` tuples; the last ``core_ndim`` axes of each array
+      are
         its core shape (e.g. 2 for a matrix, 1 for a vector, 0 for a scalar).
 
     Returns:
@@ -117,7 +118,7 @@ def broadcast_batch(*pairs) -> list[jnp.ndarray]:
 
 
 def eye_like(x: jnp.ndarray, n: int) -> jnp.ndarray:
-    """Identity ``(*batch, n, n)`` with the batch shape of ``x[..., :, :]`` and its dtype."""
+    """Identity ``(*batch, n, n)``, batch shape of the matrix ``x`` and its dtype."""
     return jnp.broadcast_to(jnp.eye(n, dtype=x.dtype), x.shape[:-2] + (n, n))
 
 
@@ -129,8 +130,8 @@ def sq_norm(x: jnp.ndarray, axis: int = -1) -> jnp.ndarray:
 def safe_norm(x: jnp.ndarray, axis: int = -1, keepdims: bool = False) -> jnp.ndarray:
     """Euclidean norm with a zero (not NaN) gradient at 0, masked per element.
 
-    optax's ``safe_norm`` pattern: the squared norm is replaced by 1 where it is 0 before
-    the square root, then the result is put back to 0 (a double where).
+    optax's ``safe_norm`` pattern: the squared norm is replaced by 1 where it is 0
+    before the square root, then the result is put back to 0 (a double where).
     """
     n2 = jnp.sum(x * x, axis=axis, keepdims=keepdims)
     is_zero = n2 <= 0
@@ -139,7 +140,7 @@ def safe_norm(x: jnp.ndarray, axis: int = -1, keepdims: bool = False) -> jnp.nda
 
 
 def safe_normalize(x: jnp.ndarray, fallback, axis: int = -1) -> jnp.ndarray:
-    """``x / |x|`` along ``axis``; ``fallback`` (a vector broadcastable to x) where x = 0."""
+    """``x / |x|`` along ``axis``; ``fallback`` (broadcastable to x) where x = 0."""
     n2 = jnp.sum(x * x, axis=axis, keepdims=True)
     is_zero = n2 <= 0
     n = jnp.sqrt(jnp.where(is_zero, 1.0, n2))
@@ -151,7 +152,9 @@ def safe_atan2(y: jnp.ndarray, x: jnp.ndarray) -> jnp.ndarray:
     """``atan2(y, x)``, returning 0 with zero gradient at ``(0, 0)`` instead of NaN."""
     both_zero = (y == 0) & (x == 0)
     return jnp.where(
-        both_zero, 0.0, jnp.arctan2(jnp.where(both_zero, 0.0, y), jnp.where(both_zero, 1.0, x))
+        both_zero,
+        0.0,
+        jnp.arctan2(jnp.where(both_zero, 0.0, y), jnp.where(both_zero, 1.0, x)),
     )
 
 

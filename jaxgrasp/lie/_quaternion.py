@@ -1,8 +1,8 @@
 """Unit quaternions, scalar first ``(w, x, y, z)`` (theory.md 1.2, conventions).
 
-Arrays are ``(*batch, 4)``. ``q`` and ``-q`` are the same rotation; functions that return
-a rotation's quaternion return the *canonical* one (``w >= 0``, ties broken by the first
-nonzero of ``x, y, z`` being positive), so outputs are deterministic.
+Arrays are ``(*batch, 4)``. ``q`` and ``-q`` are the same rotation; functions that
+return a rotation's quaternion return the *canonical* one (``w >= 0``, ties broken by
+the first nonzero of ``x, y, z`` being positive), so outputs are deterministic.
 
 SciPy's ``Rotation`` uses ``(x, y, z, w)`` unless ``scalar_first=True``.
 """
@@ -49,7 +49,7 @@ def quat_conjugate(q):
 
 
 def quat_inverse(q):
-    """``q* / |q|^2`` (equal to the conjugate for unit q; the zero quaternion maps to 0)."""
+    """``q* / |q|^2`` (the conjugate for unit q; the zero quaternion maps to 0)."""
     q = nx.as_float(q)
     n2 = nx.sq_norm(q)[..., None]
     zero = n2 <= 0
@@ -103,8 +103,8 @@ def quat_from_matrix(R):
     the largest is at least 1 (they sum to 4), and the row of the symmetric 4x4 matrix
     ``4 q q^T`` that belongs to it is ``4 |q_k| q``; it is computed from sums and
     differences of entries of R only, and normalised. No square root of a possibly
-    negative number is taken, and the divisor is at least 1, so value and derivatives are
-    finite for *any* 3x3 input (a non-orthogonal R gives a nearby unit quaternion).
+    negative number is taken, and the divisor is at least 1, so value and derivatives
+    are finite for *any* 3x3 input (a non-orthogonal R gives a nearby unit quaternion).
 
     Args:
       R: ``(*batch, 3, 3)``.
@@ -115,7 +115,9 @@ def quat_from_matrix(R):
     R = nx.as_float(R)
     m = [[R[..., i, j] for j in range(3)] for i in range(3)]
     tr = m[0][0] + m[1][1] + m[2][2]
-    cw = jnp.stack([1.0 + tr, m[2][1] - m[1][2], m[0][2] - m[2][0], m[1][0] - m[0][1]], -1)
+    cw = jnp.stack(
+        [1.0 + tr, m[2][1] - m[1][2], m[0][2] - m[2][0], m[1][0] - m[0][1]], -1
+    )
     cx = jnp.stack(
         [m[2][1] - m[1][2], 1.0 + m[0][0] - m[1][1] - m[2][2], m[0][1] + m[1][0],
          m[0][2] + m[2][0]], -1)  # fmt: skip
@@ -135,14 +137,14 @@ def quat_from_matrix(R):
 
 
 def quat_exp(r):
-    """Quaternion of a rotation vector ``r = theta n``: ``(cos(theta/2), sin(theta/2) n)``.
+    """Quaternion ``(cos(theta/2), sin(theta/2) n)`` of a rotation vector ``theta n``.
 
     Args:
       r: ``(*batch, 3)``.
 
     Returns:
-      ``(*batch, 4)`` unit quaternion (``w < 0`` for ``theta > pi``: not canonicalised, so
-      that ``quat_exp(t r)`` is a continuous one-parameter group in t).
+      ``(*batch, 4)`` unit quaternion (``w < 0`` for ``theta > pi``: not canonicalised,
+      so that ``quat_exp(t r)`` is a continuous one-parameter group in t).
     """
     r = nx.as_float(r)
     t2 = nx.sq_norm(r)
@@ -154,7 +156,7 @@ def quat_exp(r):
 
 
 def quat_log(q):
-    """Rotation vector of a quaternion, angle in ``[0, pi]``: ``2 atan2(|v|, |w|) v / |v|``
+    """Rotation vector, angle in [0, pi], of q: ``2 atan2(|v|, |w|) v / |v|``
     (of the canonical sign, so ``quat_log(q) == quat_log(-q)``).
 
     Scale-invariant (a non-unit q gives the rotation vector of ``q / |q|``); the zero

@@ -1,4 +1,4 @@
-"""Screws (Chasles' theorem): axis, pitch, magnitude <-> twists (theory.md 1.4, MLS 2.3).
+"""Screws (Chasles): axis, pitch, magnitude <-> twists (theory.md 1.4, MLS 2.3).
 
 A twist ``xi = (v, w)`` here is the full exponential coordinate of a motion (magnitude
 included, theta = 1), so ``exp(hat6(xi))`` is the motion and its screw has magnitude
@@ -25,9 +25,11 @@ class Screw:
       point: ``(*batch, 3)`` a point on the axis (for rotations the one closest to the
         origin, ``w x v / |w|^2``; for pure translations the origin).
       direction: ``(*batch, 3)`` unit direction of the axis.
-      pitch: ``(*batch)`` translation per radian, ``h = w.v / |w|^2``; ``inf`` for a pure
+      pitch: ``(*batch)`` translation per radian, ``h = w.v / |w|^2``; ``inf`` for a
+      pure
         translation (``w = 0``), including the zero twist.
-      magnitude: ``(*batch)`` rotation angle ``|w|``, or the translation distance ``|v|``
+      magnitude: ``(*batch)`` rotation angle ``|w|``, or the translation distance
+      ``|v|``
         when the pitch is infinite.
     """
 

@@ -47,7 +47,8 @@ def vee6(X):
 def se3_exp(xi):
     """Exponential se(3) -> SE(3): ``R = exp(hat(w))``, ``p = J_l(w) v`` (MLS eq. 2.36).
 
-    Every coefficient uses the float32-accurate Taylor branches of ``_so3`` (style.md 7.4).
+    Every coefficient uses the float32-accurate Taylor branches of ``_so3`` (style.md
+    7.4).
 
     Args:
       xi: ``(*batch, 6)`` twist ``(v, w)`` (including the motion's magnitude).
@@ -71,10 +72,10 @@ def se3_log(T):
     """Logarithm SE(3) -> se(3), total: ``w = so3_log(R)`` (angle in [0, pi]),
     ``v = J_l(w)^-1 p``.
 
-    ``J_l^-1`` is finite for ``|w| <= pi``, so every T has a twist, at angle pi too (where
-    ``w`` is one of the two valid choices ``+-pi n``, see ``so3_log``). The derivative is
-    finite everywhere, including the identity (jaxlie's ``jlog`` is NaN there), and
-    one-sided at angle exactly pi.
+    ``J_l^-1`` is finite for ``|w| <= pi``, so every T has a twist, at angle pi too
+    (where ``w`` is one of the two valid choices ``+-pi n``, see ``so3_log``). The
+    derivative is finite everywhere, including the identity (jaxlie's ``jlog`` is NaN
+    there), and one-sided at angle exactly pi.
     """
     R, p = _rp(T)
     w = _so3.so3_log(R)
@@ -145,7 +146,7 @@ def revolute_twist(w, q):
 
 
 def prismatic_twist(v):
-    """Twist of a prismatic joint along ``v``: ``(v, 0)``. ``(*batch, 3) -> (*batch, 6)``."""
+    """Twist ``(v, 0)`` of a prismatic joint along v: ``(*batch, 3) -> (*batch, 6)``."""
     v = nx.as_float(v)
     return jnp.concatenate([v, jnp.zeros_like(v)], axis=-1)
 

@@ -1,9 +1,9 @@
 """so(3) and SO(3): hat/vee, exponential and logarithm, left Jacobians (theory.md 1.2).
 
-Rotation matrices are arrays ``(*batch, 3, 3)``, rotation vectors (exponential coordinates
-``w * theta``) are ``(*batch, 3)``. All functions broadcast leading axes numpy-style, keep
-the input dtype and are smooth (finite derivatives of every order) wherever the underlying
-map is.
+Rotation matrices are arrays ``(*batch, 3, 3)``, rotation vectors (exponential
+coordinates ``w * theta``) are ``(*batch, 3)``. All functions broadcast leading axes
+numpy-style, keep the input dtype and are smooth (finite derivatives of every order)
+wherever the underlying map is.
 
 Coefficients (``t = |w|``, ``W = hat(w)``), MLS eq. (2.14) and Sola, Deray & Atchuthan,
 "A micro Lie theory", eqs. (143)-(146):
@@ -14,9 +14,9 @@ Coefficients (``t = |w|``, ``W = hat(w)``), MLS eq. (2.14) and Sola, Deray & Atc
 
 Each coefficient is an even function of t, so it is evaluated as a 4-term Taylor series
 in ``t2 = t^2`` below a dtype-keyed threshold (_numerics.SMALL_ANGLE_SQ) and in closed
-form above it, with the double-where shim. With four terms the float32 series is exact to
-rounding up to t = 0.5, so float32 results agree with float64 to ~1e-7 relative at every
-small angle; jaxlie's ``SE3.exp`` uses ``V ~ R`` there and is off by ~t/2.
+form above it, with the double-where shim. With four terms the float32 series is exact
+to rounding up to t = 0.5, so float32 results agree with float64 to ~1e-7 relative at
+every small angle; jaxlie's ``SE3.exp`` uses ``V ~ R`` there and is off by ~t/2.
 """
 
 from __future__ import annotations
@@ -57,8 +57,9 @@ def hat(w):
 def vee(W):
     """Inverse of :func:`hat`: ``(*batch, 3, 3) -> (*batch, 3)``.
 
-    Uses the antisymmetric part ``(W - W^T) / 2``, so it is also the orthogonal projection
-    of an arbitrary 3x3 matrix onto so(3) (and its derivative is defined everywhere).
+    Uses the antisymmetric part ``(W - W^T) / 2``, so it is also the orthogonal
+    projection of an arbitrary 3x3 matrix onto so(3) (and its derivative is defined
+    everywhere).
     """
     W = nx.as_float(W)
     return 0.5 * jnp.stack(
@@ -154,8 +155,8 @@ def so3_log(R):
 
     Computed through the quaternion (Shepperd's branch-robust extraction, then
     ``2 atan2(|v|, w) v / |v|``), which is accurate at every angle including pi, where
-    the ``arccos(trace)`` formula loses half the digits. Exactly at angle pi the result is
-    one of the two valid rotation vectors ``+-pi n`` (chosen by the quaternion's sign
+    the ``arccos(trace)`` formula loses half the digits. Exactly at angle pi the result
+    is one of the two valid rotation vectors ``+-pi n`` (chosen by the quaternion's sign
     tie-break); the map is discontinuous there, so derivatives are one-sided.
 
     Args:

@@ -1,9 +1,9 @@
 """Wrenches ``F = (f, tau)`` (force first), power pairing, reciprocity (theory.md 1.9).
 
-With twists ``(v, w)`` and wrenches ``(f, tau)`` both linear part first, the power pairing
-``F . V = f.v + tau.w`` is the plain Euclidean dot product of the 6-vectors. Twists
-change frame with ``V_b = Ad_(T_ba) V_a``, so power invariance ``F_a . V_a = F_b . V_b``
-forces ``F_a = Ad_(T_ba)^T F_b`` (MLS eq. 2.66).
+With twists ``(v, w)`` and wrenches ``(f, tau)`` both linear part first, the power
+pairing ``F . V = f.v + tau.w`` is the plain Euclidean dot product of the 6-vectors.
+Twists change frame with ``V_b = Ad_(T_ba) V_a``, so power invariance ``F_a . V_a = F_b
+. V_b`` forces ``F_a = Ad_(T_ba)^T F_b`` (MLS eq. 2.66).
 """
 
 from __future__ import annotations
@@ -46,9 +46,9 @@ def reciprocal_complement(S, rtol=None, rank=None):
     """Basis of the span reciprocal to the columns of ``S`` under the pairing ``F . V``.
 
     For a span of ``m`` twists (columns) this is the span of wrenches doing no work on
-    any of them, and vice versa; since the pairing is the Euclidean dot product it is the
-    orthogonal complement of the column span, read off the full SVD ``S = U s V^T`` as the
-    left singular vectors beyond the rank.
+    any of them, and vice versa; since the pairing is the Euclidean dot product it is
+    the orthogonal complement of the column span, read off the full SVD ``S = U s V^T``
+    as the left singular vectors beyond the rank.
 
     The rank is decided with the tolerance ``rtol * max(s)`` (default
     ``max(6, m) * eps``, NumPy's ``matrix_rank`` rule). The number of output columns
