@@ -80,7 +80,10 @@ def reciprocal_complement(S, rtol=None, rank=None):
         return jnp.broadcast_to(jnp.eye(6, dtype=S.dtype), S.shape[:-1] + (6,))
     if rtol is None:
         rtol = max(n, m) * float(jnp.finfo(S.dtype).eps)
-    U, s, _ = jnp.linalg.svd(S, full_matrices=True)
+    # LAPACK has no half-precision SVD: factor float16/bfloat16 inputs in float32.
+    work = S.astype(jnp.float32) if jnp.finfo(S.dtype).bits < 32 else S
+    U, s, _ = jnp.linalg.svd(work, full_matrices=True)
+    U = U.astype(S.dtype)
     if rank is None:
         try:
             s_np = np.asarray(s)
