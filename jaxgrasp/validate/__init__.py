@@ -52,7 +52,7 @@ from ._scene import Scene, build_scene
 
 __all__ = ["validate_grasps", "build_scene", "Scene", "Protocol", "PROTOCOL",
            "DIRECTIONS", "DIRECTION_NAMES", "summarize", "grasps_by_closing",
-           "joint_targets_to_ctrl"]
+           "joint_targets_to_ctrl", "trace_grasp"]
 
 BACKENDS = ("mujoco", "mjx")
 
@@ -223,3 +223,24 @@ def summarize(gs: Any) -> dict[str, Any]:
                                      e["valid/direction_pass"].mean(axis=0).tolist())),
         status=dict(zip(status.tolist(), counts.tolist())),
     )
+
+
+def trace_grasp(gs: Any, i: int = 0, *, every: int = 10, noslip_iterations: int = 2,
+                render: Callable[[Any], Any] | None = None,
+                protocol: Protocol = PROTOCOL) -> dict[str, Any]:
+    """Run grasp ``i`` of ``gs`` through the six tests on C MuJoCo, recording the object.
+
+    Returns ``t`` (K,), ``obj_pos`` (6, K, 3) object displacement from its initial
+    position, ``rot_deg`` (6, K), ``closing_steps``, ``frames`` (if ``render(d)`` given:
+    called with the MjData at each record), ``scene``.
+    """
+    from ._mujoco import trace_grasp as _trace
+
+    scene = build_scene(gs.hand, str(gs.obj_path[i]), float(gs.obj_scale[i]),
+                        noslip_iterations=noslip_iterations, protocol=protocol)
+    sl = slice(i, i + 1)
+    plan = make_plan(scene, gs.pregrasp_qpos[sl], gs.grasp_qpos[sl], gs.squeeze_qpos[sl],
+                     gs.obj_pose[sl])
+    out = _trace(scene, plan, 0, every=every, render=render)
+    out["scene"] = scene
+    return out

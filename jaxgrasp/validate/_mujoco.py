@@ -18,7 +18,7 @@ import numpy as np
 from ._protocol import DIRECTIONS, Plan, rotation_deg
 from ._scene import DIVERGED_DISTANCE, Scene
 
-__all__ = ["run_mujoco", "contact_report"]
+__all__ = ["run_mujoco", "contact_report", "trace_grasp"]
 
 
 def contact_report(scene: Scene, d) -> tuple[float, int]:
@@ -170,3 +170,52 @@ def run_mujoco(scene: Scene, plan: Plan, *, workers: int | None = None,
             for f in futs:
                 f.result()
     return results  # type: ignore[return-value]
+
+
+def trace_grasp(scene: Scene, plan: Plan, i: int, *, every: int = 10, render=None) -> dict:
+    """Re-run grasp ``i`` on C MuJoCo and record the object every ``every`` steps.
+
+    Returns ``t`` (K,) seconds from the reset, ``obj_pos`` (6, K, 3), ``rot_deg`` (6, K)
+    (one row per direction; the closing phase is shared), ``closing_steps``, and
+    ``frames`` (6, list of images) when ``render(d)`` is given (called at each record).
+    """
+    import mujoco
+
+    m = scene.model
+    p = scene.protocol
+    d, dt_ = mujoco.MjData(m), mujoco.MjData(m)
+    rec_pos, rec_rot, frames = [], [], []
+
+    def record(dd, out_p, out_r, out_f):
+        a = scene.obj_qadr
+        out_p.append(dd.qpos[a:a + 3] - plan.obj_pos0[i])
+        out_r.append(float(rotation_deg(plan.obj_quat0[i], dd.qpos[a + 3:a + 7])))
+        if render is not None:
+            out_f.append(render(dd))
+
+    _reset(scene, plan, i, d)
+    cp, cr, cf = [], [], []
+    record(d, cp, cr, cf)
+    spw = p.steps_per_waypoint
+    for k in range(plan.ctrl.shape[1]):
+        d.mocap_pos[scene.mocap_id] = plan.mocap_pos[i, k]
+        d.mocap_quat[scene.mocap_id] = plan.mocap_quat[i, k]
+        d.ctrl[:] = plan.ctrl[i, k]
+        for _ in range(spw // every):
+            mujoco.mj_step(m, d, nstep=every)
+            record(d, cp, cr, cf)
+    mass = float(m.body_subtreemass[scene.obj_body])
+    for direction in DIRECTIONS:
+        mujoco.mj_copyData(dt_, m, d)
+        dt_.xfrc_applied[scene.obj_body, :3] = p.force_per_mass * mass * direction
+        tp, tr, tf = list(cp), list(cr), list(cf)
+        for _ in range(p.test_steps // every):
+            mujoco.mj_step(m, dt_, nstep=every)
+            record(dt_, tp, tr, tf)
+        rec_pos.append(tp)
+        rec_rot.append(tr)
+        frames.append(tf)
+    K = len(rec_pos[0])
+    return dict(t=np.arange(K) * every * m.opt.timestep, obj_pos=np.array(rec_pos),
+                rot_deg=np.array(rec_rot), closing_steps=p.closing_steps,
+                frames=frames if render is not None else None)

@@ -168,6 +168,8 @@ def build_scene(
     # A diverged run must stay diverged (and be judged a failure), not snap back.
     opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
 
+    spec.visual.headlight.ambient = [0.4, 0.4, 0.4]  # for offscreen strips
+    spec.visual.headlight.diffuse = [0.7, 0.7, 0.7]
     world = spec.worldbody
     mocap = world.add_body(name="wrist_mocap", mocap=True)
     root = world.add_body(name="hand_root")
