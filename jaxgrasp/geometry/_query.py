@@ -1,0 +1,255 @@
+"""Queries on an ``ObjectModel``: signed distance and normals (JAX), samples, meshes,
+convex pieces and OBJ export (NumPy)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import _builtin, _grid, _mesh, _primitives
+from ._mesh import ObjectError
+from ._object import (
+    ObjectModel,
+    _concat,
+    _read_mesh_npz,
+    _sample_components,
+    builtin_sdf_fns,
+    default_cache_dir,
+)
+
+__all__ = [
+    "object_sdf",
+    "object_sdf_and_normal",
+    "sample_surface",
+    "object_mesh",
+    "export_mesh",
+    "convex_pieces",
+]
+
+
+def _as_points(points):
+    p = jnp.asarray(points)
+    if not jnp.issubdtype(p.dtype, jnp.floating):
+        p = p.astype(jnp.result_type(float))
+    if p.ndim == 0 or p.shape[-1] != 3:
+        raise ValueError(f"points must have shape (..., 3), got {p.shape}")
+    return p
+
+
+def _unit(v, fallback):
+    n2 = jnp.sum(v * v, axis=-1, keepdims=True)
+    zero = n2 <= 0
+    n = jnp.sqrt(jnp.where(zero, jnp.ones_like(n2), n2))
+    fb = jnp.broadcast_to(jnp.asarray(fallback, dtype=v.dtype), v.shape)
+    return jnp.where(zero, fb, v / n)
+
+
+def object_sdf_and_normal(obj: ObjectModel, points):
+    """Signed distance and outward unit normal at points in the object frame.
+
+    Args:
+        obj: the object.
+        points: (..., 3) float points (float32 or float64; the result keeps the dtype).
+    Returns:
+        ``(sdf (...,), normal (..., 3))``. ``sdf`` is negative inside. ``normal`` is the
+        normalized gradient of ``sdf`` (analytic for primitives, see ``_primitives`` for
+        the tie rules at kinks; the Catmull-Rom gradient for meshes), a unit vector
+        everywhere (``+z`` where the gradient vanishes). Differentiable in ``points``.
+    """
+    p = _as_points(points)
+    batch = p.shape[:-1]
+    p2 = p.reshape(-1, 3)
+    dtype = p.dtype
+    pose = obj.pose.astype(dtype)
+    rot = pose[:3, :3]
+    t = jnp.broadcast_to(pose[:3, 3], p2.shape)
+    local = (p2 - t) @ rot  # R^T (p - t), row vectors
+    if obj.kind == "mesh":
+        d, g = _grid.grid_sdf_and_grad(obj.grid, obj.grid_origin, obj.grid_spacing, local)
+        n = _unit(g, jnp.array([0.0, 0.0, 1.0], dtype=dtype))
+    else:
+        d, n = _primitives.primitive_sdf_and_normal(obj.kind, obj.params, local)
+    n = n @ rot.T
+    return d.reshape(batch), n.reshape(batch + (3,))
+
+
+def object_sdf(obj: ObjectModel, points):
+    """Signed distance (...,) at points (..., 3) in the object frame; negative inside.
+
+    Exact for primitives; for meshes the tricubic (Catmull-Rom) interpolation of exact
+    grid samples (accuracy: see the package doc). Outside the mesh grid: the distance to
+    the grid box plus the value on its boundary.
+    """
+    return object_sdf_and_normal(obj, points)[0]
+
+
+# --------------------------------------------------------------------------- NumPy side
+
+
+def _pose_np(obj: ObjectModel):
+    t = np.asarray(obj.pose, dtype=np.float64)
+    return t[:3, :3], t[:3, 3]
+
+
+def _mesh_components(obj: ObjectModel):
+    """Closed components (scaled shape frame) of a mesh object."""
+    if obj.source.startswith("builtin:"):
+        comps, _ = _builtin.builtin_mesh(obj.source.split(":", 1)[1])
+        return [(v * obj.scale, f) for v, f in comps]
+    return [_local_mesh(obj)]
+
+
+def _local_mesh(obj: ObjectModel):
+    if obj.mesh_path is None:
+        raise ObjectError(f"{obj.name!r} is a primitive: it has no stored mesh")
+    if not os.path.exists(obj.mesh_path):
+        raise ObjectError(
+            f"the processed mesh of {obj.name!r} ({obj.mesh_path}) is gone from the cache; "
+            "load the object again with load_object"
+        )
+    return _read_mesh_npz(obj.mesh_path)
+
+
+def sample_surface(obj: ObjectModel, n: int, seed: int = 0):
+    """``n`` surface points and outward unit normals, (n, 3) NumPy each, object frame.
+
+    Area-weighted uniform: analytic for primitives, over the triangles for meshes (for
+    built-ins made of overlapping parts, points inside another part are redrawn).
+    Reproducible given ``seed``.
+    """
+    rng = np.random.default_rng(seed)
+    if obj.kind == "mesh" and obj.source.startswith("builtin:"):
+        name = obj.source.split(":", 1)[1]
+        fns = builtin_sdf_fns(name, obj.scale)
+        pts, nrm = _sample_components(_mesh_components(obj), int(n), rng, fns)
+    elif obj.kind == "mesh":
+        pts, nrm = _sample_components(_mesh_components(obj), int(n), rng)
+    else:
+        pts, nrm = _primitives.primitive_sample_surface(
+            obj.kind, np.asarray(obj.params), int(n), rng
+        )
+    rot, t = _pose_np(obj)
+    return pts @ rot.T + t, nrm @ rot.T
+
+
+def object_mesh(obj: ObjectModel):
+    """Triangle mesh ``(vertices (V, 3) float64, faces (F, 3) int64)``, object frame.
+
+    Meshes: the processed (validated, repaired, scaled) mesh. Primitives: a tessellation
+    (icosphere, 48-section cylinder / capsule) for display and initialization.
+    """
+    if obj.kind == "mesh":
+        v, f = _local_mesh(obj)
+    else:
+        v, f = _primitives.primitive_mesh(obj.kind, np.asarray(obj.params))
+    rot, t = _pose_np(obj)
+    return v @ rot.T + t, np.array(f, dtype=np.int64)
+
+
+def export_mesh(obj: ObjectModel, path: str) -> str:
+    """Write ``object_mesh(obj)`` as a Wavefront OBJ (metres, object frame), atomically.
+
+    Returns the absolute path written.
+    """
+    v, f = object_mesh(obj)
+    path = os.path.abspath(os.fspath(path))
+    folder = os.path.dirname(path)
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".obj")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(f"# jaxgrasp object {obj.name} ({obj.source}), metres\n")
+            np.savetxt(fh, v, fmt="v %.9g %.9g %.9g")
+            np.savetxt(fh, f + 1, fmt="f %d %d %d")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _hull(v):
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(v)
+    used = hull.vertices
+    remap = np.full(len(v), -1)
+    remap[used] = np.arange(len(used))
+    faces = remap[hull.simplices]
+    verts = v[used]
+    tri = verts[faces]
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    flip = np.einsum("ij,ij->i", nrm, tri[:, 0] - verts.mean(0)) < 0
+    faces[flip] = faces[flip][:, ::-1]
+    return verts.copy(), faces.astype(np.int64)
+
+
+def convex_pieces(obj: ObjectModel, method: str = "hull", *, cache_dir: str | None = None,
+                  threshold: float = 0.05):
+    """Convex pieces ``[(vertices (V, 3), faces (F, 3))]`` for physics, object frame.
+
+    Args:
+        method: ``"hull"`` (default): the convex hull, which is how MuJoCo collides a
+            mesh geom anyway; built-in meshes always return their exact procedural
+            pieces (see ``_builtin``). ``"coacd"``: approximate convex decomposition
+            with CoACD (the optional ``coacd`` package), cached by mesh hash.
+        cache_dir: cache for CoACD results (default ``default_cache_dir()``).
+        threshold: CoACD concavity threshold.
+    Returns:
+        An empty list for primitives (physics uses MuJoCo's own primitive geoms with
+        ``params`` and ``pose``), else a list of closed convex meshes.
+    """
+    if method not in ("hull", "coacd"):
+        raise ObjectError(f"convex_pieces method must be 'hull' or 'coacd', got {method!r}")
+    if obj.kind != "mesh":
+        return []
+    rot, t = _pose_np(obj)
+    if obj.source.startswith("builtin:"):
+        pieces = _builtin.builtin_pieces(obj.source.split(":", 1)[1])
+        return [((v * obj.scale) @ rot.T + t, f) for v, f in pieces]
+    v, f = _local_mesh(obj)
+    if method == "hull":
+        pieces = [_hull(np.asarray(v))]
+    else:
+        pieces = _coacd_pieces(obj, v, f, cache_dir, threshold)
+    return [(pv @ rot.T + t, pf) for pv, pf in pieces]
+
+
+def _coacd_pieces(obj, v, f, cache_dir, threshold):
+    try:
+        import coacd
+    except ImportError:
+        raise ObjectError(
+            "method='coacd' needs the optional CoACD package: pip install coacd "
+            "(or use method='hull')"
+        ) from None
+    cache = os.path.abspath(os.path.expanduser(cache_dir or default_cache_dir()))
+    key = _mesh.mesh_hash("coacd", obj.mesh_hash, float(threshold))
+    path = os.path.join(cache, f"coacd-{key}.npz")
+    if os.path.exists(path):
+        with np.load(path) as z:
+            nv, nf = z["nv"], z["nf"]
+            allv, allf = z["vertices"], z["faces"]
+        out, ov, of = [], 0, 0
+        for a, b in zip(nv, nf):
+            out.append((allv[ov : ov + a], allf[of : of + b]))
+            ov, of = ov + a, of + b
+        return out
+    parts = coacd.run_coacd(coacd.Mesh(np.asarray(v), np.asarray(f)), threshold=threshold)
+    pieces = [(np.asarray(pv, np.float64), np.asarray(pf, np.int64)) for pv, pf in parts]
+    allv, allf = _concat(pieces)
+    allf = np.concatenate([pf for _, pf in pieces])
+    _grid.atomic_write_npz(
+        path,
+        vertices=allv,
+        faces=allf,
+        nv=np.array([len(pv) for pv, _ in pieces]),
+        nf=np.array([len(pf) for _, pf in pieces]),
+    )
+    return pieces
