@@ -5,6 +5,7 @@ See :func:`force_closure_metric` for the design and its defence.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import NamedTuple
 
@@ -61,7 +62,7 @@ def _reference(points):
     scale2 = jnp.mean(jnp.sum(points * points, axis=-1), axis=-1)
     # Floor: 1e-3 of the points' distance from the origin (and a tiny absolute term):
     # only contact sets whose spread is below that see it.
-    L = jnp.sqrt(d2 + 1e-6 * scale2 + 1e-12)
+    L = jnp.sqrt(d2 + 1e-6 * scale2 + 1e-6)
     return c, L
 
 
@@ -363,8 +364,10 @@ def _prepare(points, normals, mu, gamma, model):
     return points, normals, mu, gamma, batch
 
 
-def _batched(fun, points, normals, mu, gamma, batch):
-    K = points.shape[-2]
+@functools.partial(jax.jit, static_argnums=(0,))
+def _batched(fun, points, normals, mu, gamma):
+    """vmap of ``fun`` (a hashable, static per-grasp function) over the batch, jitted."""
+    batch, K = points.shape[:-2], points.shape[-2]
     flat = (
         points.reshape(-1, K, 3),
         normals.reshape(-1, K, 3),
@@ -372,6 +375,50 @@ def _batched(fun, points, normals, mu, gamma, batch):
         gamma.reshape(-1),
     )
     return jax.vmap(fun)(*flat).reshape(batch)
+
+
+@dataclasses.dataclass(frozen=True)
+class _MarginFn:
+    cfg: _Config
+
+    def __call__(self, p, n, m, g):
+        return _margin((p, n, m, g), self.cfg)
+
+
+@dataclasses.dataclass(frozen=True)
+class _OntoFn:
+    model: str
+    delta: float
+
+    def __call__(self, p, n, m, g):
+        del m, g
+        return _onto_quality(p, n, self.model, self.delta)
+
+
+@dataclasses.dataclass(frozen=True)
+class _MetricFn:
+    cfg: _Config
+    delta: float
+    ref: float
+    blend: float
+
+    def __call__(self, p, n, m, g):
+        V = _margin((p, n, m, g), self.cfg)
+        q = _onto_quality(p, n, self.cfg.model, self.delta)
+        return _combine(V, q, self.ref, self.blend)
+
+
+@dataclasses.dataclass(frozen=True)
+class _EnergyFn:
+    """Per-grasp DexGraspNet energy (frozen dataclasses: jit-static, compare by class)."""
+
+    def __call__(self, p, n, m, g):
+        del m, g
+        K = p.shape[0]
+        T = jnp.broadcast_to(jnp.eye(4, dtype=p.dtype), (K, 4, 4)).at[:, :3, 3].set(p)
+        G = grasp_matrix_from_frames(T, "point_friction")
+        w = G @ _safe_unit(n).reshape(-1)
+        return jnp.sum(w * w)
 
 
 def smooth_internal_margin(
@@ -384,14 +431,10 @@ def smooth_internal_margin(
     :func:`force_closure_metric`), computed on the central path of its log-barrier
     problem with parameter ``eps``; accurate to ``nu eps / 2`` (``nu = 2K + 2``).
     """
-    points, normals, mu, gamma, batch = _prepare(points, normals, mu, gamma, model)
+    points, normals, mu, gamma, _ = _prepare(points, normals, mu, gamma, model)
     cfg = _Config(model, float(kappa), float(eps), 1.0, int(n_stages),
                   int(steps_per_stage), int(n_final))
-
-    def one(p, n, m, g):
-        return _margin((p, n, m, g), cfg)
-
-    return _batched(one, points, normals, mu, gamma, batch)
+    return _batched(_MarginFn(cfg), points, normals, mu, gamma)
 
 
 def onto_quality(points, normals, *, model="point_friction", delta=1e-6):
@@ -400,13 +443,8 @@ def onto_quality(points, normals, *, model="point_friction", delta=1e-6):
     ``q <= 0`` whenever G is rank deficient; ``q ~ lambda_min(G G^T / K)`` otherwise
     (within a factor 6). Torques about the contacts' centroid, divided by their RMS radius.
     """
-    points, normals, mu, gamma, batch = _prepare(points, normals, 1.0, 1.0, model)
-
-    def one(p, n, m, g):
-        del m, g
-        return _onto_quality(p, n, model, delta)
-
-    return _batched(one, points, normals, mu, gamma, batch)
+    points, normals, mu, gamma, _ = _prepare(points, normals, 1.0, 1.0, model)
+    return _batched(_OntoFn(model, float(delta)), points, normals, mu, gamma)
 
 
 def force_closure_metric(
@@ -483,16 +521,11 @@ def force_closure_metric(
     Returns:
       (...,) metric, dtype of the inputs; > 0 iff judged force closure.
     """
-    points, normals, mu, gamma, batch = _prepare(points, normals, mu, gamma, model)
+    points, normals, mu, gamma, _ = _prepare(points, normals, mu, gamma, model)
     cfg = _Config(model, float(kappa), float(eps), 1.0, int(n_stages),
                   int(steps_per_stage), int(n_final))
-
-    def one(p, n, m, g):
-        V = _margin((p, n, m, g), cfg)
-        q = _onto_quality(p, n, model, onto_delta)
-        return _combine(V, q, onto_ref, blend)
-
-    return _batched(one, points, normals, mu, gamma, batch)
+    fun = _MetricFn(cfg, float(onto_delta), float(onto_ref), float(blend))
+    return _batched(fun, points, normals, mu, gamma)
 
 
 def dexgraspnet_fc_energy(points, normals):
@@ -505,15 +538,5 @@ def dexgraspnet_fc_energy(points, normals):
     that are not force closure (e.g. two antipodal contacts without friction) and has no
     sign verdict.
     """
-    points, normals, _, _, batch = _prepare(points, normals, 1.0, None, "point_friction")
-
-    def one(p, n, m, g):
-        del m, g
-        K = p.shape[0]
-        T = jnp.broadcast_to(jnp.eye(4, dtype=p.dtype), (K, 4, 4)).at[:, :3, 3].set(p)
-        G = grasp_matrix_from_frames(T, "point_friction")
-        w = G @ _safe_unit(n).reshape(-1)
-        return jnp.sum(w * w)
-
-    return _batched(one, points, normals, jnp.ones(batch, points.dtype),
-                    jnp.ones(batch, points.dtype), batch)
+    points, normals, mu, gamma, _ = _prepare(points, normals, 1.0, None, "point_friction")
+    return _batched(_EnergyFn(), points, normals, mu, gamma)
