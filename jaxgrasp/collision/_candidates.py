@@ -17,10 +17,13 @@ How the fingers and their closing side are found (nothing is per hand):
    the hand: the Allegro's flexion is +q, the parallel jaw closes with -q.
 4. A surface point of the distal or medial link is on the pad (closing side) when its
    outward normal makes less than 60 degrees with the velocity the closing motion gives
-   it (n . v / |v| >= 0.5); it is on the tip cap when its normal makes less than 60
-   degrees with the distal link's direction towards the tip point.
+   it (n . v / |v| >= 0.5) and faces the palm (n . (p_palm - x) > 0 at the mid-range
+   posture, p_palm the centroid of the palm's surface samples; without this, fingers
+   whose motion towards c includes abduction, such as the little finger, get pads on
+   their sides). It is on the tip cap when its normal makes less than 60 degrees with
+   the distal link's direction towards the tip point.
 5. Optional palm candidates: palm surface points whose normal makes less than 45 degrees
-   with the direction from the palm's centre to c (at the mid-range posture).
+   with the direction from p_palm to c (at the mid-range posture).
 
 Pad, tip and palm points are thinned to `n_per_link` per link by farthest-point
 sampling. Normals are outward (out of the hand), in body frames.
@@ -38,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..hand import HandModel
-from ..kinematics import forward_kinematics, point_jacobian
+from ..kinematics import forward_kinematics
 from ._geometry import HandGeometry
 from ._samples import body_pools, farthest_point_sampling
 
@@ -235,31 +238,50 @@ def contact_candidates(
     hi = np.asarray(hand.joint_upper)
     ref = np.asarray(hand.joint_ref)
     q_mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), ref)
-    T_mid = np.asarray(forward_kinematics(hand, jnp.asarray(q_mid)), np.float64)
+    # All kinematics here by central differences of one jitted FK over a batch of
+    # postures (q_mid, q_mid +- h e_j): one compile per hand instead of a Jacobian
+    # trace per finger and surface point.
+    n, h = hand.n_joints, 1e-3
+    fk = jax.jit(forward_kinematics)
+    E = np.eye(n) * h
+    Q = np.concatenate([q_mid[None], q_mid + E, q_mid - E])
+    T_all = np.asarray(fk(hand, jnp.asarray(Q, hand.joint_twists.dtype)), np.float64)
+    T_mid, T_p, T_m = T_all[0], T_all[1:n + 1], T_all[n + 1:]
 
     def world(b: int, x: np.ndarray) -> np.ndarray:
         return x @ T_mid[b, :3, :3].T + T_mid[b, :3, 3]
 
+    def moved(T: np.ndarray, b: int, x: np.ndarray) -> np.ndarray:
+        return x @ np.swapaxes(T[..., b, :3, :3], -1, -2) + T[..., b, None, :3, 3]
+
     tips = np.array([world(f.tip_body, f.tip_point[None])[0] for f in fingers])
     centre = tips.mean(axis=0)
-    q_dot = np.zeros(hand.n_joints)
+    q_dot = np.zeros(n)
     for f, x in zip(fingers, tips):
-        J = np.asarray(point_jacobian(hand, jnp.asarray(q_mid), f.tip_body, jnp.asarray(x)),
-                       np.float64)
-        mask = np.zeros(hand.n_joints)
+        p = f.tip_point[None]
+        J = (moved(T_p, f.tip_body, p) - moved(T_m, f.tip_body, p))[:, 0] / (2 * h)  # (n, 3)
+        mask = np.zeros(n)
         mask[f.joints] = 1.0
-        q_dot -= mask * (J[:3].T @ (x - centre))
+        q_dot -= mask * (J @ (x - centre))
 
-    # Velocity of every body under the closing motion, by a central difference of FK
-    # (two FK calls for all bodies instead of one Jacobian per surface point).
-    step = 1e-3 / max(float(np.abs(q_dot).max()), 1e-300)
-    T_plus = np.asarray(forward_kinematics(hand, jnp.asarray(q_mid + step * q_dot)), np.float64)
-    T_minus = np.asarray(forward_kinematics(hand, jnp.asarray(q_mid - step * q_dot)), np.float64)
+    # Velocity of every body under the closing motion (the same FK batch, reused).
+    step = h / max(float(np.abs(q_dot).max()), 1e-300)
+    Q2 = np.broadcast_to(q_mid, Q.shape).copy()
+    Q2[0], Q2[1] = q_mid + step * q_dot, q_mid - step * q_dot
+    T2 = np.asarray(fk(hand, jnp.asarray(Q2, hand.joint_twists.dtype)), np.float64)
+    T_plus, T_minus = T2[0], T2[1]
 
     def velocity(b: int, x: np.ndarray) -> np.ndarray:
         xp = x @ T_plus[b, :3, :3].T + T_plus[b, :3, 3]
         xm = x @ T_minus[b, :3, :3].T + T_minus[b, :3, 3]
         return (xp - xm) / (2 * step)
+
+    palm_bodies = sorted({b for _, b, p, _ in pools if link[b] == palm and len(p)})
+    if palm_bodies:
+        palm_centre = np.concatenate(
+            [world(b, p) for _, b, p, _ in pools if b in palm_bodies]).mean(axis=0)
+    else:  # no palm geometry: the fingers' common base
+        palm_centre = np.mean([T_mid[f.links[0], :3, 3] for f in fingers], axis=0)
 
     T0 = np.asarray(hand.T_root_body0)
     pts, nrm, body, finger, kind = [], [], [], [], []
@@ -286,6 +308,9 @@ def contact_candidates(
                 vn = np.linalg.norm(v, axis=1)
                 pad = (nw * v).sum(1) >= pad_cos * np.maximum(vn, 1e-12)
                 pad &= vn > 1e-12
+                # ... and faces the palm (drops sideways-moving surfaces of fingers whose
+                # closing motion includes abduction towards the grasp centre).
+                pad &= (nw * (palm_centre - world(b, P))).sum(1) > 0
                 tip = np.zeros(len(P), bool)
                 if lk == distal:
                     # Tip direction expressed in body b's frame at the reference posture.
@@ -297,11 +322,8 @@ def contact_candidates(
                     labels = ["tip" if tip[i] else "pad" for i in np.flatnonzero(sel)]
                     add(b, P[sel], N[sel], fi, labels)
     if include_palm:
-        palm_bodies = sorted({b for _, b, p, _ in pools if link[b] == palm and len(p)})
         if palm_bodies:
-            Pw = np.concatenate([world(b, p) for _, b, p, _ in pools if b in palm_bodies])
-            c_palm = Pw.mean(axis=0)
-            u = centre - c_palm
+            u = centre - palm_centre
             u /= max(np.linalg.norm(u), 1e-12)
             for b in palm_bodies:
                 P = np.concatenate([p for _, bb, p, _ in pools if bb == b])

@@ -1,0 +1,360 @@
+"""Hand collision geometry: primitives, SDFs vs MuJoCo, self-collision, candidates."""
+
+import functools
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from jaxgrasp import forward_kinematics, load_hand
+from jaxgrasp.collision import (
+    candidates_world,
+    contact_candidates,
+    contact_candidates_from_arrays,
+    hand_geometry,
+    hand_sdf,
+    hand_surface_points,
+    load_contact_candidates,
+    primitive_sdf,
+    save_contact_candidates,
+    self_distances,
+    self_penetration,
+)
+from jaxgrasp.collision._distance import _segment_distance
+from jaxgrasp.collision._samples import _primitive_sdf_np
+from jaxgrasp.hand import HandSpecError, resolve_hand_spec
+
+SDF_TOL = 1e-9  # float64 agreement with closed forms / MuJoCo's exact primitives
+MJ_TOL = 1e-6  # MuJoCo's box-sphere/capsule-sphere distance (its own float64 path)
+F32_TOL = 1e-5  # float32 vs float64, metres
+
+MENAGERIE = [
+    "menagerie:wonik_allegro/right_hand",
+    "menagerie:shadow_hand/right_hand",
+    "menagerie:leap_hand/right_hand",
+    "menagerie:robotiq_2f85/2f85",
+]
+HANDS = ["allegro", "parallel_jaw", *MENAGERIE]
+
+
+def _needs(spec):
+    if spec.startswith("menagerie:") and not os.environ.get("MENAGERIE_ROOT"):
+        pytest.skip("MENAGERIE_ROOT not set")
+
+
+@functools.lru_cache(maxsize=None)
+def _loaded(spec):
+    hand = load_hand(spec)
+    return hand, hand_geometry(spec, hand)
+
+
+@functools.lru_cache(maxsize=None)
+def _cands(spec):
+    hand, geom = _loaded(spec)
+    return contact_candidates(geom, hand, n_per_link=8, include_palm=True, pool=200)
+
+
+@functools.lru_cache(maxsize=None)
+def _fk(spec):
+    """Jitted FK of a hand (one compile per input shape instead of op-by-op dispatch)."""
+    hand, _ = _loaded(spec)
+    return jax.jit(lambda q: forward_kinematics(hand, q))
+
+
+def _q_mid(hand):
+    lo, hi, ref = (np.asarray(a) for a in (hand.joint_lower, hand.joint_upper, hand.joint_ref))
+    return np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), ref)
+
+
+def _q_random(hand, rng, n):
+    lo, hi = np.asarray(hand.joint_lower), np.asarray(hand.joint_upper)
+    return lo + (hi - lo) * rng.random((n, hand.n_joints))
+
+
+# --------------------------------------------------------------------------------------
+# Primitive distances
+# --------------------------------------------------------------------------------------
+
+
+def test_segment_distance_matches_dense_sampling(rng):
+    P = rng.normal(size=(40, 4, 3)) * 0.05
+    P[0, 3] = P[0, 2]  # zero-length second segment
+    P[1, 1] = P[1, 0]  # zero-length first segment
+    P[2, 2:] = P[2, :2] + np.array([0.0, 0.01, 0.0])  # parallel, overlapping
+    P[3, 3] = P[3, 2] + 2.0 * (P[3, 1] - P[3, 0])  # parallel, shifted
+    d = np.asarray(_segment_distance(*(jnp.asarray(P[:, k]) for k in range(4))))
+    d_np = _segment_distance(*(P[:, k] for k in range(4)), xp=np)
+    # Reference: dense samples on the first segment, exact point-segment distance to the
+    # second.
+    s = np.linspace(0, 1, 4001)
+    a = P[:, None, 0] + s[None, :, None] * (P[:, None, 1] - P[:, None, 0])  # (40, S, 3)
+    d2 = (P[:, 3] - P[:, 2])[:, None]
+    t = np.clip(((a - P[:, None, 2]) * d2).sum(-1) / np.maximum((d2 * d2).sum(-1), 1e-300),
+                0, 1)
+    brute = np.linalg.norm(a - (P[:, None, 2] + t[..., None] * d2), axis=-1).min(axis=1)
+    np.testing.assert_allclose(d, brute, atol=1e-6, err_msg="segment distance")
+    assert np.all(d <= brute + 1e-12), "closed form must not exceed a sampled distance"
+    np.testing.assert_allclose(d, d_np, atol=1e-12, err_msg="jax vs numpy closed form")
+
+
+@pytest.mark.parametrize("kind,size", [("sphere", [0.02]), ("capsule", [0.01, 0.03]),
+                                       ("box", [0.01, 0.02, 0.03])])
+def test_primitive_sdf_closed_forms(kind, size, rng):
+    x = rng.normal(size=(200, 3)) * 0.04
+    d = np.asarray(primitive_sdf(kind, size, x))
+    np.testing.assert_allclose(d, _primitive_sdf_np(kind, np.array(size), x), atol=SDF_TOL)
+    if kind == "sphere":
+        np.testing.assert_allclose(d, np.linalg.norm(x, axis=1) - 0.02, atol=SDF_TOL)
+
+
+def _probe_model(spec):
+    """The hand MJCF plus a tiny world sphere (the probe point for mj_geomDistance)."""
+    s = mujoco.MjSpec.from_file(resolve_hand_spec(spec))
+    g = s.worldbody.add_geom()
+    g.type = mujoco.mjtGeom.mjGEOM_SPHERE
+    g.size = [1e-4, 0, 0]
+    g.contype = 0
+    g.conaffinity = 0
+    g.name = "jaxgrasp_probe"
+    return s.compile()
+
+
+def test_hand_sdf_matches_mujoco_geom_distance(rng):
+    """Built-in Allegro: boxes and capsules, exact; MuJoCo is the reference."""
+    hand, geom = _loaded("allegro")
+    m = _probe_model("allegro")
+    d = mujoco.MjData(m)
+    probe = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "jaxgrasp_probe")
+    q = _q_random(hand, rng, 1)[0]
+    d.qpos[:] = q
+    T = _fk("allegro")(q)
+    # Points near the surface of random geoms (inside and outside), plus random points.
+    mujoco.mj_kinematics(m, d)
+    gids = rng.choice(list(geom.geom_ids), 30)
+    pts = d.geom_xpos[gids] + rng.normal(size=(30, 3)) * 0.012
+    ours = np.asarray(hand_sdf(geom, T, pts))
+    # Geom ids of the probe model (the world probe shifts them): match by name.
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in geom.geom_names]
+    gids = [ids[geom.geom_ids.index(g)] for g in gids]
+    n_out = n_in = 0
+    mujoco.mj_kinematics(m, d)
+    for k, x in enumerate(pts):
+        d.geom_xpos[probe] = x  # a world geom: mj_kinematics does not move it
+        ref = min(mujoco.mj_geomDistance(m, d, g, probe, 1.0, None) for g in ids) + 1e-4
+        if ref > 0:
+            n_out += 1
+            assert abs(ours[k] - ref) < MJ_TOL, f"hand_sdf at point {k}: {ours[k]} vs {ref}"
+        else:  # MuJoCo reports contact depth, not the SDF, for a probe inside a box
+            n_in += 1
+            assert ours[k] < 1e-4, f"hand_sdf at point {k} should be inside: {ours[k]}"
+    assert n_out >= 5 and n_in >= 3, (n_out, n_in)
+
+
+def test_hand_sdf_batched_equals_loop(rng):
+    hand, geom = _loaded("allegro")
+    q = _q_random(hand, rng, 6).reshape(2, 3, -1)
+    T = np.asarray(_fk("allegro")(q))
+    pts = rng.normal(size=(2, 3, 7, 3)) * 0.05 + T[..., :1, :3, 3]
+    sdf = jax.jit(lambda T, p: hand_sdf(geom, T, p))
+    sdist = jax.jit(lambda T: self_distances(geom, T))
+    batched = np.asarray(sdf(T, pts))
+    assert batched.shape == (2, 3, 7)
+    sd = np.asarray(sdist(T))
+    for i in range(2):
+        for j in range(3):
+            np.testing.assert_allclose(batched[i, j], sdf(T[i, j], pts[i, j]),
+                                       atol=1e-12, err_msg=f"hand_sdf batch ({i}, {j})")
+            np.testing.assert_allclose(sd[i, j], sdist(T[i, j]), atol=1e-12,
+                                       err_msg=f"self_distances batch ({i}, {j})")
+    # Broadcasting: one posture, a batch of point sets.
+    b2 = np.asarray(sdf(T[0, 0], pts[0]))
+    np.testing.assert_allclose(b2[1], batched[0, 0] * 0 + sdf(T[0, 0], pts[0, 1]), atol=1e-12)
+    assert self_penetration(geom, T).shape == (2, 3)
+
+
+def test_gradients_finite_at_singular_points():
+    hand, geom = _loaded("allegro")
+    q = jnp.asarray(_q_mid(hand))
+    T = _fk("allegro")(q)
+    # On a capsule's axis (the fingertip capsule centre), at a box centre (the palm), and
+    # on a surface (zero distance).
+    Tc = np.asarray(T)[geom.capsule_body[0]] @ np.asarray(geom.capsule_T[0])
+    Tb = np.asarray(T)[geom.box_body[0]] @ np.asarray(geom.box_T[0])
+    surface = Tb[:3, 3] + Tb[:3, 0] * float(geom.box_size[0, 0])
+    pts = jnp.asarray(np.stack([Tc[:3, 3], Tb[:3, 3], surface]))
+    g_pts = jax.jit(jax.grad(lambda p: hand_sdf(geom, T, p).sum()))(pts)
+    g_q = jax.jit(jax.grad(lambda q: hand_sdf(geom, forward_kinematics(hand, q), pts).sum()))(q)
+    assert np.isfinite(np.asarray(g_pts)).all() and np.isfinite(np.asarray(g_q)).all()
+    assert abs(float(hand_sdf(geom, T, pts[2:])[0])) < SDF_TOL
+    # Self-penetration: at every pair coincident (all bodies at one pose: parallel and
+    # coincident segments), and in a penetrating posture.
+    T_same = jnp.broadcast_to(jnp.eye(4), (hand.n_bodies, 4, 4))
+    g_T = jax.jit(jax.grad(lambda T: self_penetration(geom, T)))(T_same)
+    assert np.isfinite(np.asarray(g_T)).all()
+    assert float(self_penetration(geom, T_same)) > 0
+    g_sq = jax.jit(jax.grad(lambda q: self_penetration(geom, forward_kinematics(hand, q),
+                                                       smoothing=0.0)))(q)
+    assert np.isfinite(np.asarray(g_sq)).all()
+
+
+def test_self_penetration_gradient_matches_finite_differences(rng):
+    hand, geom = _loaded("allegro")  # tip-tip pairs only (its contype/conaffinity)
+    assert len(geom.self_pairs) == 6, "Allegro: fingertip capsules collide pairwise"
+    qs = _q_random(hand, rng, 200)
+    f = jax.jit(lambda q: self_penetration(geom, forward_kinematics(hand, q)))
+    pen = np.asarray(f(qs))
+    q = qs[int(np.argmax(pen))]
+    assert pen.max() > 1e-3, "expected a posture with fingertips overlapping"
+    g = np.asarray(jax.jit(jax.grad(f))(jnp.asarray(q)))
+    e = np.eye(hand.n_joints) * 1e-6
+    fd = (np.asarray(f(q[None] + e)) - np.asarray(f(q[None] - e))) / 2e-6
+    np.testing.assert_allclose(g, fd, atol=1e-6, err_msg="self-penetration gradient")
+
+
+def test_float32(rng):
+    hand, geom = _loaded("allegro")
+    q = _q_random(hand, rng, 3)
+    pts = rng.normal(size=(3, 20, 3)) * 0.05
+
+    @jax.jit
+    def both(q, p):  # geometry cast to the inputs' dtype inside
+        T = forward_kinematics(hand, q)
+        return hand_sdf(geom, T, p), self_penetration(geom, T)
+
+    d64, s64 = both(q, pts)
+    d32, s32 = both(jnp.asarray(q, jnp.float32), jnp.asarray(pts, jnp.float32))
+    assert d32.dtype == s32.dtype == jnp.float32
+    np.testing.assert_allclose(np.asarray(d32), np.asarray(d64), atol=F32_TOL)
+    np.testing.assert_allclose(np.asarray(s32), np.asarray(s64), atol=F32_TOL)
+    g32 = jax.jit(jax.grad(lambda p: both(jnp.asarray(q, jnp.float32), p)[0].sum()))(
+        jnp.asarray(pts, jnp.float32))
+    assert g32.dtype == jnp.float32 and np.isfinite(np.asarray(g32)).all()
+
+
+# --------------------------------------------------------------------------------------
+# Extraction and bad inputs
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("spec", HANDS)
+def test_geometry_extraction(spec):
+    _needs(spec)
+    hand, geom = _loaded(spec)
+    assert geom.n_primitives == len(geom.geom_ids) > 0
+    assert all(0 <= b < hand.n_bodies for b in geom.capsule_body + geom.box_body)
+    # Primitive geoms keep MuJoCo's pose: FK-placed centres match MuJoCo's geom_xpos.
+    m = mujoco.MjModel.from_xml_path(resolve_hand_spec(spec))
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    T = np.asarray(_fk(spec)(hand.joint_ref))
+    for k, (g, b) in enumerate(zip(geom.box_geom, geom.box_body)):
+        if geom.geom_kinds[geom.geom_ids.index(g)] == "box":
+            c = T[b] @ np.asarray(geom.box_T[k])
+            np.testing.assert_allclose(c[:3, 3], d.geom_xpos[g], atol=1e-9,
+                                       err_msg=f"box geom {g} position")
+    for i, j in geom.self_pairs:
+        assert geom.self_body[i] != geom.self_body[j]
+
+
+def test_no_collision_geoms_is_a_clear_error(tmp_path):
+    path = tmp_path / "visual_only.xml"
+    path.write_text("""<mujoco><worldbody><body name="palm">
+      <geom type="box" size=".02 .02 .02" contype="0" conaffinity="0"/>
+      <body name="f" pos="0 0 .03"><joint name="j" axis="0 1 0"/>
+        <geom type="capsule" size=".01 .02" contype="0" conaffinity="0"/></body>
+    </body></worldbody></mujoco>""")
+    with pytest.raises(HandSpecError, match="no collision geoms.*contype"):
+        hand_geometry(str(path))
+    with pytest.raises(ValueError, match=r"\(\.\.\., 21, 4, 4\)"):
+        hand_sdf(_loaded("allegro")[1], np.eye(4), np.zeros((1, 3)))
+
+
+# --------------------------------------------------------------------------------------
+# Surface samples and contact candidates
+# --------------------------------------------------------------------------------------
+
+
+def _isolated_body_sdf(geom, body, x):
+    """SDF to body's primitives alone: every other body moved 100 m away."""
+    T = np.broadcast_to(np.eye(4), (geom.n_bodies, 4, 4)).copy()
+    T[:, 0, 3] = 100.0
+    T[body, 0, 3] = 0.0
+    return np.asarray(hand_sdf(geom, T, x))
+
+
+@pytest.mark.parametrize("spec", HANDS)
+def test_contact_candidates(spec):
+    _needs(spec)
+    hand, geom = _loaded(spec)
+    c = _cands(spec)
+    P, N = np.asarray(c.points), np.asarray(c.normals)
+    np.testing.assert_allclose(np.linalg.norm(N, axis=1), 1.0, atol=1e-12, err_msg="unit normals")
+    for b in set(c.body):
+        sel = np.array(c.body) == b
+        d = _isolated_body_sdf(geom, b, P[sel])
+        assert np.abs(d).max() < SDF_TOL, f"{hand.body_names[b]}: candidates off the surface"
+    # Every finger has candidates on its distal link (the body named after the finger or
+    # a body welded to it), including tip-cap candidates.
+    kind, finger = np.array(c.kind), np.array(c.finger)
+    for f, name in enumerate(c.finger_names):
+        fb = {c.body_names[b] for b, ff in zip(c.body, c.finger) if ff == f}
+        assert name in fb, f"finger {name}: no candidates on its distal body"
+        assert ((finger == f) & (kind == "tip")).any(), f"finger {name}: no tip candidates"
+        assert ((finger == f) & (kind == "pad")).any(), f"finger {name}: no pad candidates"
+    assert len(c.finger_names) >= 2
+    # Normals face the palm side at the mid-range posture.
+    Pw, Nw = (np.asarray(a) for a in candidates_world(c, _fk(spec)(_q_mid(hand))))
+    palm_centre = Pw[kind == "palm"].mean(axis=0)
+    facing = ((palm_centre - Pw) * Nw).sum(axis=1) > 0
+    assert facing[kind == "pad"].mean() >= 0.8, f"{spec}: pads facing the palm {facing.mean()}"
+
+
+def test_parallel_jaw_pads_face_each_other():
+    hand, _ = _loaded("parallel_jaw")
+    c = _cands("parallel_jaw")
+    N = np.asarray(c.normals)
+    for name, sign in (("left_finger", -1.0), ("right_finger", 1.0)):
+        sel = (np.array(c.link_names) == name) & (np.array(c.kind) == "pad")
+        np.testing.assert_allclose(N[sel, 1], sign, atol=1e-12, err_msg=f"{name} pad normal")
+
+
+def test_candidates_world_batched_and_user_candidates(tmp_path, rng):
+    hand, geom = _loaded("allegro")
+    c = _cands("allegro")
+    q = _q_random(hand, rng, 4).reshape(2, 2, -1)
+    T = _fk("allegro")(q)
+    P, N = candidates_world(c, T)
+    assert P.shape == N.shape == (2, 2, len(c), 3)
+    np.testing.assert_allclose(P[1, 0], candidates_world(c, T[1, 0])[0], atol=1e-12)
+    # World candidates sit on the world hand surface (or inside a neighbouring link
+    # where flexed links overlap), never outside it.
+    sd = np.asarray(hand_sdf(geom, T, P))
+    assert sd.max() < SDF_TOL and np.median(np.abs(sd)) < SDF_TOL
+    path = tmp_path / "cands.json"
+    save_contact_candidates(c, path)
+    c2 = load_contact_candidates(path, hand)
+    np.testing.assert_allclose(c2.points, c.points, atol=0)
+    assert c2.link_names == c.link_names
+    u = contact_candidates_from_arrays(hand, ["ff_tip"], [[0.012, 0, 0]], [[2.0, 0, 0]])
+    np.testing.assert_allclose(u.normals, [[1.0, 0, 0]])
+    with pytest.raises(KeyError, match="unknown body"):
+        contact_candidates_from_arrays(hand, ["nope"], [[0, 0, 0]], [[1, 0, 0]])
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"bodies": ["ff_tip"]}')
+    with pytest.raises(ValueError, match="missing"):
+        load_contact_candidates(bad, hand)
+
+
+def test_hand_surface_points():
+    hand, geom = _loaded("allegro")
+    s = hand_surface_points(geom, 8)
+    assert len(s) > 8 * 10
+    P = np.asarray(s.points)
+    for b in set(s.body):
+        sel = np.array(s.body) == b
+        assert np.abs(_isolated_body_sdf(geom, b, P[sel])).max() < SDF_TOL
+    Pw, _ = candidates_world(s, _fk("allegro")(hand.joint_ref))
+    assert Pw.shape == (len(s), 3)
