@@ -45,19 +45,19 @@ def _needs(spec):
         pytest.skip("MENAGERIE_ROOT not set")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _loaded(spec):
     hand = load_hand(spec)
     return hand, hand_geometry(spec, hand)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _cands(spec):
     hand, geom = _loaded(spec)
     return contact_candidates(geom, hand, n_per_link=8, include_palm=True, pool=200)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _fk(spec):
     """Jitted FK of a hand (one compile per input shape instead of op-by-op dispatch)."""
     hand, _ = _loaded(spec)
@@ -171,7 +171,7 @@ def test_hand_sdf_batched_equals_loop(rng):
                                        err_msg=f"self_distances batch ({i}, {j})")
     # Broadcasting: one posture, a batch of point sets.
     b2 = np.asarray(sdf(T[0, 0], pts[0]))
-    np.testing.assert_allclose(b2[1], batched[0, 0] * 0 + sdf(T[0, 0], pts[0, 1]), atol=1e-12)
+    np.testing.assert_allclose(b2[1], sdf(T[0, 0], pts[0, 1]), atol=1e-12)
     assert self_penetration(geom, T).shape == (2, 3)
 
 

@@ -5,17 +5,19 @@ MuJoCo is imported lazily, only by the extraction (`hand_geometry`, `contact_can
 need a compiled MJCF); the SDFs are pure JAX.
 """
 
-from ._geometry import HandGeometry as HandGeometry
-from ._geometry import hand_geometry as hand_geometry
 from ._candidates import ContactCandidates as ContactCandidates
 from ._candidates import contact_candidates as contact_candidates
-from ._candidates import contact_candidates_from_arrays as contact_candidates_from_arrays
+from ._candidates import (
+    contact_candidates_from_arrays as contact_candidates_from_arrays,
+)
 from ._candidates import load_contact_candidates as load_contact_candidates
 from ._candidates import save_contact_candidates as save_contact_candidates
+from ._geometry import HandGeometry as HandGeometry
+from ._geometry import hand_geometry as hand_geometry
 from ._samples import SurfaceSamples as SurfaceSamples
 from ._samples import hand_surface_points as hand_surface_points
-from ._samples import samples_world as samples_world
 from ._samples import samples_world as candidates_world
+from ._samples import samples_world as samples_world
 from ._sdf import hand_sdf as hand_sdf
 from ._sdf import primitive_sdf as primitive_sdf
 from ._sdf import self_distances as self_distances
