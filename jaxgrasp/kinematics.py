@@ -23,6 +23,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .hand import HandModel
 
@@ -36,166 +37,183 @@ __all__ = [
     "joint_torques",
 ]
 
-# A rigid transform in batch-minor structure-of-arrays form: (R (3, 3, B), p (3, B)).
-_Frame = tuple[jax.Array, jax.Array]
+# Frames are stored batch-minor as 3x4 blocks [R | p]: arrays of shape (..., 3, 4, B).
 
 
 # --------------------------------------------------------------------------------------
-# Batch-minor primitives
+# Batch-minor primitives (elementwise only: no reductions, so XLA fuses each into one loop)
 # --------------------------------------------------------------------------------------
 
 
-def _rotmul(Ra: jax.Array, Rb: jax.Array) -> jax.Array:
-    """(3,3,B) x (3,3,B|1) -> (3,3,B) as a fused broadcast-multiply-sum."""
-    return (Ra[:, :, None, :] * Rb[None, :, :, :]).sum(axis=1)
+def _compose(Fa: jax.Array, Fb: jax.Array) -> jax.Array:
+    """[Ra pa] [Rb pb] for (..., 3, 4, B|1) blocks, as three broadcast multiply-adds.
+
+    Writing the 3x3 product as an explicit sum over m keeps it elementwise; the
+    ``(Ra[..., None] * Rb).sum(axis)`` form lowers to reduction kernels that XLA's CPU
+    backend does not fuse (measured: 260 kernels and 0.3x MJX's throughput).
+    """
+    out = Fa[..., :, 0:1, :] * Fb[..., 0:1, :, :]
+    out = out + Fa[..., :, 1:2, :] * Fb[..., 1:2, :, :]
+    out = out + Fa[..., :, 2:3, :] * Fb[..., 2:3, :, :]
+    e3 = jnp.zeros((4, 1), Fa.dtype).at[3, 0].set(1.0)
+    e3 = e3.reshape((1,) * (Fa.ndim - 2) + (4, 1))
+    return out + Fa[..., :, 3:4, :] * e3
 
 
-def _rotvec(R: jax.Array, v: jax.Array) -> jax.Array:
-    """(3,3,B) x (3,B|1) -> (3,B)."""
-    return (R * v[None, :, :]).sum(axis=1)
-
-
-def _compose(A: _Frame, B: _Frame) -> _Frame:
-    Ra, pa = A
-    Rb, pb = B
-    return _rotmul(Ra, Rb), _rotvec(Ra, pb) + pa
-
-
-def _apply(A: _Frame, x: jax.Array) -> jax.Array:
-    """Transform points x (3, B|1) by A."""
-    return _rotvec(A[0], x) + A[1]
+def _rot(F: jax.Array, v: jax.Array) -> jax.Array:
+    """R v for frames (..., 3, 4, B) and vectors (..., 3, B|1) -> (..., 3, B)."""
+    return (F[..., :, 0, :] * v[..., 0:1, :] + F[..., :, 1, :] * v[..., 1:2, :]
+            + F[..., :, 2, :] * v[..., 2:3, :])
 
 
 def _cross(a: jax.Array, b: jax.Array) -> jax.Array:
-    """Cross product along axis 0 of (3, ...) arrays."""
+    """Cross product along axis -2 of (..., 3, B) arrays."""
+    a0, a1, a2 = a[..., 0:1, :], a[..., 1:2, :], a[..., 2:3, :]
+    b0, b1, b2 = b[..., 0:1, :], b[..., 1:2, :], b[..., 2:3, :]
+    return jnp.concatenate([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-2)
+
+
+def _hat(w: jax.Array) -> jax.Array:
+    """(n, 3) -> (n, 3, 3) skew matrices."""
+    z = jnp.zeros_like(w[:, 0])
     return jnp.stack(
         [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
+            jnp.stack([z, -w[:, 2], w[:, 1]], -1),
+            jnp.stack([w[:, 2], z, -w[:, 0]], -1),
+            jnp.stack([-w[:, 1], w[:, 0], z], -1),
+        ],
+        axis=-2,
     )
 
 
-def _hat_const(w: jax.Array) -> jax.Array:
-    z = jnp.zeros((), w.dtype)
-    return jnp.stack(
-        [
-            jnp.stack([z, -w[2], w[1]]),
-            jnp.stack([w[2], z, -w[0]]),
-            jnp.stack([-w[1], w[0], z]),
-        ]
-    )
-
-
-def _joint_exp(hand: HandModel, j: int, theta: jax.Array) -> _Frame:
-    """exp(xi_j theta) for a batch of angles theta (B,), batch-minor."""
-    twist = hand.joint_twists[j]
-    if hand.joint_types[j] == "hinge":
-        w = twist[3:]
-        a = hand.joint_anchors[j]
-        K = _hat_const(w)
-        K2 = K @ K
-        s = jnp.sin(theta)
-        one_c = 1.0 - jnp.cos(theta)
-        eye = jnp.eye(3, dtype=theta.dtype)
-        # Rodrigues: R = I + sin θ K + (1 - cos θ) K², unit axis w.
-        R = eye[:, :, None] + K[:, :, None] * s[None, None] + K2[:, :, None] * one_c[None, None]
-        # Rotation about the line through a: p = a - R a = -(sin θ K a + (1-cos θ) K² a).
-        p = -(jnp.outer(K @ a, s) + jnp.outer(K2 @ a, one_c))
-        return R, p
-    v = twist[:3]
-    B = theta.shape[0]
-    R = jnp.broadcast_to(jnp.eye(3, dtype=theta.dtype)[:, :, None], (3, 3, B))
-    return R, jnp.outer(v, theta)
-
-
-def _const_frame(T: jax.Array) -> _Frame:
-    return T[:3, :3, None], T[:3, 3, None]
+def _levels(hand: HandModel) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Joints grouped by depth: [(joints at depth d, position of each one's parent joint
+    in level d-1, or -1 for the root)]. Static (pure Python over the topology)."""
+    parent = [-1] * hand.n_joints
+    for b in range(hand.n_bodies):
+        pb = hand.body_parent[b]
+        prev = hand.body_chain[pb][-1] if pb >= 0 and hand.body_chain[pb] else -1
+        for j in hand.body_joints[b]:
+            parent[j] = prev
+            prev = j
+    depth = [0] * hand.n_joints
+    for j in range(hand.n_joints):  # parents come first in MuJoCo order
+        depth[j] = 0 if parent[j] < 0 else depth[parent[j]] + 1
+    levels: list[tuple[np.ndarray, np.ndarray]] = []
+    pos: dict[int, int] = {}
+    for d in range(max(depth, default=-1) + 1):
+        joints = [j for j in range(hand.n_joints) if depth[j] == d]
+        par = [pos[parent[j]] if parent[j] >= 0 else -1 for j in joints]
+        for i, j in enumerate(joints):
+            pos[j] = i
+        levels.append((np.array(joints, dtype=np.int32), np.array(par, dtype=np.int32)))
+    return levels
 
 
 class _Chain:
-    """Forward pass over the tree: frames after each joint and each body's A_b."""
+    """Forward pass over the tree, one fused step per tree depth.
+
+    All joints at the same depth are composed at once on (n_level, 3, 4, B) arrays, so a
+    hand costs a handful of kernels whatever its number of joints.
+    """
 
     def __init__(self, hand: HandModel, q: jax.Array, T_world_root: jax.Array | None):
         # q: (n, B); T_world_root: (4, 4, B) or None.
         self.hand = hand
+        self.B = B = q.shape[1]
+        self.dtype = dtype = q.dtype
+        n = hand.n_joints
         theta = q - hand.joint_ref[:, None]
-        base: _Frame | None = None
-        if T_world_root is not None:
-            base = (T_world_root[:3, :3], T_world_root[:3, 3])
-        self.base = base
-        self.B = q.shape[1]
-        self.dtype = q.dtype
-        joint_A: list[_Frame | None] = [None] * hand.n_joints
-        body_A: list[_Frame | None] = [None] * hand.n_bodies
-        for b in range(hand.n_bodies):
-            parent = hand.body_parent[b]
-            A = base if parent < 0 else body_A[parent]
-            for j in hand.body_joints[b]:
-                E = _joint_exp(hand, j, theta[j])
-                A = E if A is None else _compose(A, E)
-                joint_A[j] = A
-            body_A[b] = A
-        self.joint_A = joint_A
-        self.body_A = body_A
-
-    def _with(self, A: _Frame | None, T0: jax.Array) -> _Frame:
-        M = _const_frame(T0)
-        if A is None:
-            return (jnp.broadcast_to(M[0], (3, 3, self.B)),
-                    jnp.broadcast_to(M[1], (3, self.B)))
-        return _compose(A, M)
-
-    def body_frame(self, b: int) -> _Frame:
-        return self._with(self.body_A[b], self.hand.T_root_body0[b])
-
-    def site_frame(self, s: int) -> _Frame:
-        b = self.hand.site_body[s]
-        A = self.base if b < 0 else self.body_A[b]
-        return self._with(A, self.hand.T_root_site0[s])
-
-    def joint_axis(self, j: int) -> tuple[jax.Array, jax.Array]:
-        """Current world (axis w', anchor a') of a hinge, or (direction v', 0) of a slide."""
-        hand = self.hand
-        A = self.joint_A[j]
-        twist = hand.joint_twists[j]
-        if hand.joint_types[j] == "hinge":
-            w, a = twist[3:, None], hand.joint_anchors[j][:, None]
+        s = jnp.sin(theta)[:, None, None, :]
+        c1 = (1.0 - jnp.cos(theta))[:, None, None, :]
+        slide = np.array([t == "slide" for t in hand.joint_types])
+        w = jnp.where(slide[:, None], 0.0, hand.joint_twists[:, 3:])
+        K = _hat(w)
+        K2 = K @ K
+        a = hand.joint_anchors
+        P1 = -jnp.einsum("nij,nj->ni", K, a)
+        P2 = -jnp.einsum("nij,nj->ni", K2, a)
+        P3 = jnp.where(slide[:, None], hand.joint_twists[:, :3], 0.0)
+        eye = jnp.eye(3, dtype=dtype)[None, :, :, None]
+        R = eye + K[..., None] * s + K2[..., None] * c1  # (n, 3, 3, B)
+        p = P1[..., None] * s[:, 0] + P2[..., None] * c1[:, 0] + P3[..., None] * theta[:, None, :]
+        E = jnp.concatenate([R, p[:, :, None, :]], axis=2)  # (n, 3, 4, B): exp(xi theta)
+        if T_world_root is None:
+            base = None
         else:
-            w, a = twist[:3, None], jnp.zeros((3, 1), self.dtype)
-        if A is None:
-            return jnp.broadcast_to(w, (3, self.B)), jnp.broadcast_to(a, (3, self.B))
-        # A_after_j fixes the joint's own axis, so it moves w and a like A_before_j.
-        if hand.joint_types[j] == "hinge":
-            return _rotvec(A[0], w), _apply(A, a)
-        return _rotvec(A[0], w), jnp.zeros((3, self.B), self.dtype)
-
-    def point_columns(self, b: int, x: jax.Array) -> jax.Array:
-        """(6, n, B) Jacobian of the world point x (3, B) attached to body b."""
-        hand = self.hand
-        zero = jnp.zeros((6, self.B), self.dtype)
-        cols = [zero] * hand.n_joints
-        for j in (hand.body_chain[b] if b >= 0 else ()):
-            w, a = self.joint_axis(j)
-            if hand.joint_types[j] == "hinge":
-                cols[j] = jnp.concatenate([_cross(w, x - a), w])
+            base = T_world_root[:3, :, :]  # (3, 4, B)
+        self.base_frame = (
+            jnp.broadcast_to(jnp.eye(4, dtype=dtype)[:3, :, None], (3, 4, B))
+            if base is None else base
+        )
+        level_frames: list[jax.Array] = []
+        order: list[np.ndarray] = []
+        for d, (joints, par) in enumerate(_levels(hand)):
+            Ed = jnp.take(E, joints, axis=0)
+            if d == 0:
+                F = Ed if base is None else _compose(base[None], Ed)
             else:
-                cols[j] = jnp.concatenate([w, jnp.zeros_like(w)])
-        return jnp.stack(cols, axis=1)
+                F = _compose(jnp.take(level_frames[-1], par, axis=0), Ed)
+            level_frames.append(F)
+            order.append(joints)
+        if n:
+            cat = jnp.concatenate(level_frames, axis=0)
+            inv = np.argsort(np.concatenate(order))
+            self.joint_frames = jnp.take(cat, inv, axis=0)  # (n, 3, 4, B), joint order
+        else:
+            self.joint_frames = jnp.zeros((0, 3, 4, B), dtype)
+
+    def _frames_ext(self) -> jax.Array:
+        """Base frame followed by the joint frames: (1 + n, 3, 4, B)."""
+        return jnp.concatenate([self.base_frame[None], self.joint_frames], axis=0)
+
+    def frames_of(self, attach: Sequence[int], T0: jax.Array) -> jax.Array:
+        """Frames A_b T0_b of several bodies (-1 = the root frame): (k, 3, 4, B)."""
+        hand = self.hand
+        idx = np.array(
+            [hand.body_chain[b][-1] + 1 if b >= 0 and hand.body_chain[b] else 0 for b in attach],
+            dtype=np.int32,
+        )
+        A = jnp.take(self._frames_ext(), idx, axis=0)
+        return _compose(A, T0[:, :3, :, None])
+
+    def body_frames(self) -> jax.Array:
+        return self.frames_of(range(self.hand.n_bodies), self.hand.T_root_body0)
+
+    def site_frames(self) -> jax.Array:
+        return self.frames_of(self.hand.site_body, self.hand.T_root_site0)
+
+    def joint_twists_world(self) -> tuple[jax.Array, jax.Array]:
+        """Current world twists (v', w') of all joints, each (n, 3, B): Ad_A xi."""
+        hand = self.hand
+        F = self.joint_frames
+        xi = hand.joint_twists[:, :, None]  # (n, 6, 1)
+        w = _rot(F, xi[:, 3:])
+        v = _rot(F, xi[:, :3]) + _cross(F[:, :, 3, :], w)
+        return v, w
+
+    def _mask(self, bodies: Sequence[int]) -> np.ndarray:
+        hand = self.hand
+        m = np.zeros((len(bodies), hand.n_joints))
+        for k, b in enumerate(bodies):
+            if b >= 0:
+                m[k, list(hand.body_chain[b])] = 1.0
+        return m
+
+    def point_columns(self, bodies: Sequence[int], x: jax.Array) -> jax.Array:
+        """(K, 6, n, B) Jacobians of world points x (K, 3, B) attached to the bodies."""
+        v, w = self.joint_twists_world()
+        lin = v[None] + _cross(w[None], x[:, None])  # (K, n, 3, B)
+        ang = jnp.broadcast_to(w[None], lin.shape)
+        mask = jnp.asarray(self._mask(bodies), self.dtype)[:, :, None, None]
+        J = jnp.concatenate([lin, ang], axis=2) * mask  # (K, n, 6, B)
+        return jnp.swapaxes(J, 1, 2)
 
     def spatial_columns(self, b: int) -> jax.Array:
         """(6, n, B) spatial Jacobian J^s: twist (v, w) of each joint in the world."""
-        hand = self.hand
-        zero = jnp.zeros((6, self.B), self.dtype)
-        cols = [zero] * hand.n_joints
-        for j in hand.body_chain[b]:
-            w, a = self.joint_axis(j)
-            if hand.joint_types[j] == "hinge":
-                cols[j] = jnp.concatenate([-_cross(w, a), w])
-            else:
-                cols[j] = jnp.concatenate([w, jnp.zeros_like(w)])
-        return jnp.stack(cols, axis=1)
+        v, w = self.joint_twists_world()
+        mask = jnp.asarray(self._mask([b])[0], self.dtype)[:, None, None]
+        return jnp.swapaxes(jnp.concatenate([v, w], axis=1) * mask, 0, 1)
 
 
 # --------------------------------------------------------------------------------------
@@ -253,15 +271,13 @@ def _prepare(
     return batch, q2, T2, ex2, hand
 
 
-def _frames_to_matrices(frames: list[_Frame], batch: tuple[int, ...]) -> jax.Array:
-    R = jnp.stack([f[0] for f in frames])  # (k, 3, 3, B)
-    p = jnp.stack([f[1] for f in frames])  # (k, 3, B)
-    k, B = R.shape[0], R.shape[-1]
-    top = jnp.concatenate([R, p[:, :, None, :]], axis=2)  # (k, 3, 4, B)
+def _frames_to_matrices(F: jax.Array, batch: tuple[int, ...]) -> jax.Array:
+    """(k, 3, 4, B) blocks -> (*batch, k, 4, 4) homogeneous matrices."""
+    k, B = F.shape[0], F.shape[-1]
     bottom = jnp.broadcast_to(
-        jnp.array([0.0, 0.0, 0.0, 1.0], R.dtype)[None, None, :, None], (k, 1, 4, B)
+        jnp.array([0.0, 0.0, 0.0, 1.0], F.dtype)[None, None, :, None], (k, 1, 4, B)
     )
-    T = jnp.concatenate([top, bottom], axis=1)  # (k, 4, 4, B)
+    T = jnp.concatenate([F, bottom], axis=1)  # (k, 4, 4, B)
     return jnp.moveaxis(T, -1, 0).reshape(*batch, k, 4, 4)
 
 
@@ -295,7 +311,7 @@ def forward_kinematics(
     """
     batch, q2, T2, _, hand = _prepare(hand, q, T_world_root)
     chain = _Chain(hand, q2, T2)
-    return _frames_to_matrices([chain.body_frame(b) for b in range(hand.n_bodies)], batch)
+    return _frames_to_matrices(chain.body_frames(), batch)
 
 
 def site_poses(
@@ -304,7 +320,7 @@ def site_poses(
     """World poses of all sites, (..., n_sites, 4, 4), in `hand.site_names` order."""
     batch, q2, T2, _, hand = _prepare(hand, q, T_world_root)
     chain = _Chain(hand, q2, T2)
-    return _frames_to_matrices([chain.site_frame(s) for s in range(len(hand.site_names))], batch)
+    return _frames_to_matrices(chain.site_frames(), batch)
 
 
 def point_jacobian(
@@ -330,7 +346,7 @@ def point_jacobian(
     b = _static_index(hand, body, "body")
     batch, q2, T2, (x,), hand = _prepare(hand, q, T_world_root, [(point, 1)])
     chain = _Chain(hand, q2, T2)
-    J = chain.point_columns(b, x)
+    J = chain.point_columns([b], x[None])[0]
     return jnp.moveaxis(J, -1, 0).reshape(*batch, 6, hand.n_joints)
 
 
@@ -360,15 +376,14 @@ def contact_jacobians(
         raise ValueError(f"points must have shape (..., {K}, 3) for {K} bodies, got {pts.shape}")
     batch, q2, T2, (x,), hand = _prepare(hand, q, T_world_root, [(pts, 2)])
     chain = _Chain(hand, q2, T2)
-    xs, Js = [], []
-    for k, b in enumerate(idx):
-        xk = x[k]  # (3, B)
-        if local:
-            xk = _apply(chain.body_frame(b), xk)
-        xs.append(xk)
-        Js.append(chain.point_columns(b, xk))
-    X = jnp.moveaxis(jnp.stack(xs), -1, 0).reshape(*batch, K, 3)
-    J = jnp.moveaxis(jnp.stack(Js), -1, 0).reshape(*batch, K, 6, hand.n_joints)
+    xk = x  # (K, 3, B)
+    if local:
+        F = chain.frames_of(idx, jnp.broadcast_to(jnp.eye(4, dtype=x.dtype), (K, 4, 4)))
+        xk = _rot(F, x) + F[:, :, 3, :]
+    xs = xk
+    Js = chain.point_columns(idx, xk)
+    X = jnp.moveaxis(xs, -1, 0).reshape(*batch, K, 3)
+    J = jnp.moveaxis(Js, -1, 0).reshape(*batch, K, 6, hand.n_joints)
     return X, J
 
 
@@ -395,12 +410,16 @@ def body_jacobian(
     batch, q2, T2, _, hand = _prepare(hand, q, T_world_root)
     chain = _Chain(hand, q2, T2)
     Js = chain.spatial_columns(b)  # (6, n, B)
-    R, p = chain.body_frame(b)
-    v, w = Js[:3], Js[3:]
-    # Ad_T^-1 (v, w) = (R^T v - R^T hat(p) w, R^T w) = (R^T (v - p x w), R^T w).
-    Rt = jnp.swapaxes(R, 0, 1)[:, :, None, :]  # (3, 3, 1, B)
-    lin = v - _cross(p[:, None, :], w)
-    Jb = jnp.concatenate([(Rt * lin[None]).sum(1), (Rt * w[None]).sum(1)])
+    F = chain.frames_of([b], hand.T_root_body0[b][None])[0]  # (3, 4, B)
+    v, w = jnp.swapaxes(Js[:3], 0, 1), jnp.swapaxes(Js[3:], 0, 1)  # (n, 3, B)
+    # Ad_T^-1 (v, w) = (R^T (v - p x w), R^T w).
+    lin = v - _cross(jnp.broadcast_to(F[None, :, 3, :], w.shape), w)
+
+    def rot_t(u):  # R^T u for u (n, 3, B): out[:, i] = sum_m R[m, i] u[:, m]
+        return (F[None, 0, :3, :] * u[:, 0:1, :] + F[None, 1, :3, :] * u[:, 1:2, :]
+                + F[None, 2, :3, :] * u[:, 2:3, :])
+
+    Jb = jnp.swapaxes(jnp.concatenate([rot_t(lin), rot_t(w)], axis=1), 0, 1)  # (6, n, B)
     return jnp.moveaxis(Jb, -1, 0).reshape(*batch, 6, hand.n_joints)
 
 
