@@ -132,10 +132,13 @@ def process_mesh(v, f, *, scale: float, allow_open: bool, what: str):
     mesh.update_faces(mesh.unique_faces())
     mesh.remove_unreferenced_vertices()
     info["filled_holes"] = False
-    if not mesh.is_watertight:
-        trimesh.repair.fill_holes(mesh)
-        info["filled_holes"] = True
-    trimesh.repair.fix_normals(mesh, multibody=True)
+    # trimesh divides by the volume (centre of mass) while repairing: a flat mesh would
+    # emit numpy RuntimeWarnings here; it is rejected below with a clear message instead.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if not mesh.is_watertight:
+            trimesh.repair.fill_holes(mesh)
+            info["filled_holes"] = True
+        trimesh.repair.fix_normals(mesh, multibody=True)
     info["watertight"] = bool(mesh.is_watertight)
     if not mesh.is_watertight and not allow_open:
         n_open = int(

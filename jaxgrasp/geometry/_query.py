@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import tempfile
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -59,7 +60,13 @@ def object_sdf_and_normal(obj: ObjectModel, points):
         the tie rules at kinks; the Catmull-Rom gradient for meshes), a unit vector
         everywhere (``+z`` where the gradient vanishes). Differentiable in ``points``.
     """
-    p = _as_points(points)
+    return _sdf_and_normal(obj, _as_points(points))
+
+
+@jax.jit
+def _sdf_and_normal(obj: ObjectModel, p):
+    # jitted: one compile per (kind, grid shape, points shape, dtype); inlined when the
+    # caller is itself jitted. Eager op-by-op dispatch of the ~60 small ops was 10x slower.
     batch = p.shape[:-1]
     p2 = p.reshape(-1, 3)
     dtype = p.dtype
