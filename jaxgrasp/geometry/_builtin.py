@@ -57,7 +57,9 @@ def _revolve(profile, sections: int = _SECTIONS):
     assert prof[0, 0] == 0 and prof[-1, 0] == 0 and np.all(prof[1:-1, 0] > 0)
     ang = 2 * np.pi * np.arange(sections) / sections
     c, s = np.cos(ang), np.sin(ang)
-    rings = [np.stack([r * c, r * s, np.full(sections, z)], axis=1) for r, z in prof[1:-1]]
+    rings = [
+        np.stack([r * c, r * s, np.full(sections, z)], axis=1) for r, z in prof[1:-1]
+    ]
     nr = len(rings)
     verts = np.concatenate(
         [[[0.0, 0.0, prof[0, 1]]], np.concatenate(rings), [[0.0, 0.0, prof[-1, 1]]]]
@@ -86,8 +88,36 @@ def _revolve(profile, sections: int = _SECTIONS):
 
 
 def _bottle():
-    z = [0.0, 0.0, 0.002, 0.006, 0.058, 0.066, 0.074, 0.080, 0.084, 0.089, 0.090, 0.100, 0.100]
-    r = [0.0, 0.027, 0.0295, 0.030, 0.030, 0.0285, 0.024, 0.017, 0.0125, 0.0125, 0.0135, 0.0135, 0.0]
+    z = [
+        0.0,
+        0.0,
+        0.002,
+        0.006,
+        0.058,
+        0.066,
+        0.074,
+        0.080,
+        0.084,
+        0.089,
+        0.090,
+        0.100,
+        0.100,
+    ]
+    r = [
+        0.0,
+        0.027,
+        0.0295,
+        0.030,
+        0.030,
+        0.0285,
+        0.024,
+        0.017,
+        0.0125,
+        0.0125,
+        0.0135,
+        0.0135,
+        0.0,
+    ]
     prof = np.stack([r, np.asarray(z) - 0.05], axis=1)
     v, f, rings = _revolve(prof)
     pieces = [np.concatenate([rings[i], rings[i + 1]]) for i in range(len(rings) - 1)]
@@ -116,7 +146,9 @@ def _handle():
         )
         rings.append(ring)
     k = _HANDLE_SEC
-    verts = np.concatenate([np.concatenate(rings), [rings[0].mean(0)], [rings[-1].mean(0)]])
+    verts = np.concatenate(
+        [np.concatenate(rings), [rings[0].mean(0)], [rings[-1].mean(0)]]
+    )
     c0, c1 = len(verts) - 2, len(verts) - 1
     j = np.arange(k)
     jn = (j + 1) % k
@@ -187,7 +219,8 @@ def revolved_sdf(profile, points, band=np.inf):
     a, b = prof[:-1], prof[1:]  # segments of the polyline
     ab = b - a
     t = np.clip(
-        np.einsum("psd,sd->ps", q[:, None, :] - a[None], ab) / np.einsum("sd,sd->s", ab, ab),
+        np.einsum("psd,sd->ps", q[:, None, :] - a[None], ab)
+        / np.einsum("sd,sd->s", ab, ab),
         0.0,
         1.0,
     )
@@ -199,9 +232,9 @@ def revolved_sdf(profile, points, band=np.inf):
     y = q[:, 1:2]
     crosses = (pa[None, :, 1] > y) != (pb[None, :, 1] > y)
     with np.errstate(divide="ignore", invalid="ignore"):
-        xint = pa[None, :, 0] + (y - pa[None, :, 1]) * (pb[None, :, 0] - pa[None, :, 0]) / (
-            pb[None, :, 1] - pa[None, :, 1]
-        )
+        xint = pa[None, :, 0] + (y - pa[None, :, 1]) * (
+            pb[None, :, 0] - pa[None, :, 0]
+        ) / (pb[None, :, 1] - pa[None, :, 1])
     inside = (np.sum(crosses & (q[:, 0:1] < xint), axis=1) % 2) == 1
     return np.where(inside, -dist, dist).reshape(np.shape(points)[:-1])
 
@@ -209,7 +242,7 @@ def revolved_sdf(profile, points, band=np.inf):
 _BUILDERS = {"bottle": _bottle, "mug": _mug}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _build(name: str):
     return _BUILDERS[name]()
 

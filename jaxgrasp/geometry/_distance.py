@@ -151,7 +151,9 @@ class MeshDistance:
         """Distance, signed distance to candidate triangles ``cand`` (P, K) of ``p`` (P, 3)."""
         tri = self.tri[cand]  # (P, K, 3, 3)
         pp = np.broadcast_to(p[:, None, :], tri.shape[:-2] + (3,))
-        q, kind, local = _closest_on_triangles(pp, tri[..., 0, :], tri[..., 1, :], tri[..., 2, :])
+        q, kind, local = _closest_on_triangles(
+            pp, tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]
+        )
         dist = np.linalg.norm(pp - q, axis=-1)
         best = np.argmin(dist, axis=1)
         rows = np.arange(p.shape[0])
@@ -179,8 +181,9 @@ class MeshDistance:
 
         Exact (certified, see the module doc) for every point within ``band`` of the
         surface. Farther points get the exact distance to the best of their ``k`` nearest
-        triangles by centroid: an upper bound, identical to brute force on every point
-        measured (all shared meshes, 300 random grid points each) but not certified.
+        triangles by centroid: an upper bound, not certified. Measured against brute
+        force on 300 random 64^3 grid samples of each of the 11 shared meshes: equal on
+        10, within 3.7e-5 m on pb_random_001.
         """
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         na = self.n_anchors
@@ -201,7 +204,9 @@ class MeshDistance:
         if todo.size and k_refine > k:
             cd2, ci2 = self.tree.query(p[todo], k=k_refine, workers=-1)
             cd2 = cd2.reshape(todo.size, k_refine)
-            d2, sd2 = self._exact(p[todo], self.parent[ci2.reshape(todo.size, k_refine)])
+            d2, sd2 = self._exact(
+                p[todo], self.parent[ci2.reshape(todo.size, k_refine)]
+            )
             sd[todo], d[todo] = sd2, d2
             if k_refine == na:
                 return sd

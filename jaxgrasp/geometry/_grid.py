@@ -81,13 +81,17 @@ def build_grid(components, resolution: int, sdf_fns=None):
     origin, spacing = grid_layout(allv.min(0), allv.max(0), resolution)
     r = int(resolution)
     ax = np.arange(r) * spacing
-    pts = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3) + origin
+    pts = (
+        np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
+        + origin
+    )
     band = _BAND + 3.5 * spacing
     if sdf_fns is None:
         # anchors of about one cell: measured fastest (pb_mug 64^3: 24 s vs 40 s with the
         # median triangle size; mustard bottle 15 s vs 29 s)
         sdf_fns = [
-            MeshDistance(v, f, anchor_radius=spacing).signed_distance for v, f in components
+            MeshDistance(v, f, anchor_radius=spacing).signed_distance
+            for v, f in components
         ]
     grid = None
     for fn in sdf_fns:
@@ -115,7 +119,9 @@ def atomic_write_npz(path: str, **arrays) -> None:
         raise
 
 
-def cached_grid(mesh_hash: str, components, resolution: int, cache_dir: str, sdf_fns=None):
+def cached_grid(
+    mesh_hash: str, components, resolution: int, cache_dir: str, sdf_fns=None
+):
     """The grid of ``build_grid``, read from / written to ``cache_dir``.
 
     The cache key hashes ``mesh_hash`` (which covers the mesh bytes, scale and processing
@@ -197,14 +203,17 @@ def grid_sdf_and_grad(grid, origin, spacing, p):
     wx, wy, wz = w[..., 0, :], w[..., 1, :], w[..., 2, :]
     dx, dy, dz = dw[..., 0, :], dw[..., 1, :], dw[..., 2, :]
     val = jnp.einsum("...i,...j,...k,...ijk->...", wx, wy, wz, vals)
-    grad_in = jnp.stack(
-        [
-            jnp.einsum("...i,...j,...k,...ijk->...", dx, wy, wz, vals),
-            jnp.einsum("...i,...j,...k,...ijk->...", wx, dy, wz, vals),
-            jnp.einsum("...i,...j,...k,...ijk->...", wx, wy, dz, vals),
-        ],
-        axis=-1,
-    ) / h
+    grad_in = (
+        jnp.stack(
+            [
+                jnp.einsum("...i,...j,...k,...ijk->...", dx, wy, wz, vals),
+                jnp.einsum("...i,...j,...k,...ijk->...", wx, dy, wz, vals),
+                jnp.einsum("...i,...j,...k,...ijk->...", wx, wy, dz, vals),
+            ],
+            axis=-1,
+        )
+        / h
+    )
     # Outside the box: value at the projection + distance to the box.
     e = p - q
     e2 = jnp.sum(e * e, axis=-1)

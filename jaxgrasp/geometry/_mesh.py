@@ -80,7 +80,9 @@ def read_mesh_file(path: str):
 def mesh_volume(v: np.ndarray, f: np.ndarray) -> float:
     """Signed enclosed volume (divergence theorem); positive for outward normals."""
     tri = v[f]
-    return float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6)
+    return float(
+        np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6
+    )
 
 
 def process_mesh(v, f, *, scale: float, allow_open: bool, what: str):
@@ -103,7 +105,9 @@ def process_mesh(v, f, *, scale: float, allow_open: bool, what: str):
             "mesh and re-export it"
         )
     if f.min() < 0 or f.max() >= len(v):
-        raise ObjectError(f"{what}: faces index vertices that do not exist; re-export it")
+        raise ObjectError(
+            f"{what}: faces index vertices that do not exist; re-export it"
+        )
     if not (np.isfinite(scale) and scale > 0):
         raise ObjectError(f"{what}: scale must be a positive number, got {scale!r}")
     v = v * float(scale)
@@ -126,7 +130,9 @@ def process_mesh(v, f, *, scale: float, allow_open: bool, what: str):
             "pass a larger scale (e.g. scale=1000 if the file is in km, or check the units)"
         )
 
-    mesh = trimesh.Trimesh(v, f, process=True, validate=False)  # merges duplicate vertices
+    mesh = trimesh.Trimesh(
+        v, f, process=True, validate=False
+    )  # merges duplicate vertices
     info = {"merged": len(v) - len(mesh.vertices)}
     mesh.update_faces(mesh.nondegenerate_faces())
     mesh.update_faces(mesh.unique_faces())
@@ -142,7 +148,10 @@ def process_mesh(v, f, *, scale: float, allow_open: bool, what: str):
     info["watertight"] = bool(mesh.is_watertight)
     if not mesh.is_watertight and not allow_open:
         n_open = int(
-            np.sum(np.bincount(mesh.edges_unique_inverse, minlength=len(mesh.edges_unique)) != 2)
+            np.sum(
+                np.bincount(mesh.edges_unique_inverse, minlength=len(mesh.edges_unique))
+                != 2
+            )
         )
         raise ObjectError(
             f"{what}: the mesh is not watertight ({n_open} edges do not have exactly two "

@@ -27,12 +27,6 @@ __all__ = [
     "ObjectModel",
     "ObjectError",
     "load_object",
-    "object_sdf",
-    "object_sdf_and_normal",
-    "sample_surface",
-    "object_mesh",
-    "export_mesh",
-    "convex_pieces",
     "builtin_objects",
     "default_cache_dir",
 ]
@@ -172,7 +166,9 @@ def _parse_primitive(spec: str, scale: float):
         vals = list(_primitives.PRIMITIVE_DEFAULTS[kind])
     p = np.asarray(vals, dtype=np.float64)
     if not np.all(np.isfinite(p)) or np.any(p <= 0):
-        raise ObjectError(f"{spec!r}: sizes must be positive finite metres, e.g. {usage}")
+        raise ObjectError(
+            f"{spec!r}: sizes must be positive finite metres, e.g. {usage}"
+        )
     if not (np.isfinite(scale) and scale > 0):
         raise ObjectError(f"{spec!r}: scale must be a positive number, got {scale!r}")
     p = p * float(scale)
@@ -258,15 +254,25 @@ def load_object(
         comps, _ = _builtin.builtin_mesh(name)
         v, f = _concat(comps)
         if not (np.isfinite(scale) and scale > 0):
-            raise ObjectError(f"{spec_s!r}: scale must be a positive number, got {scale!r}")
+            raise ObjectError(
+                f"{spec_s!r}: scale must be a positive number, got {scale!r}"
+            )
         comps = [(cv * float(scale), cf) for cv, cf in comps]
         v = v * float(scale)
         h = _mesh.mesh_hash(
             "builtin", name, _builtin.BUILTIN_VERSION, v.tobytes(), f.tobytes()
         )
         return _load_mesh_model(
-            name, f"builtin:{name}", scale, comps, h, t_pose, sdf_resolution, cache,
-            num_surface_points, builtin_sdf_fns(name, float(scale)),
+            name,
+            f"builtin:{name}",
+            scale,
+            comps,
+            h,
+            t_pose,
+            sdf_resolution,
+            cache,
+            num_surface_points,
+            builtin_sdf_fns(name, float(scale)),
         )
 
     if os.path.isdir(spec_s):
@@ -285,7 +291,9 @@ def load_object(
     path = os.path.abspath(spec_s)
     with open(path, "rb") as fh:
         data = fh.read()
-    h = _mesh.mesh_hash("file", _mesh.MESH_VERSION, data, float(scale), bool(allow_open))
+    h = _mesh.mesh_hash(
+        "file", _mesh.MESH_VERSION, data, float(scale), bool(allow_open)
+    )
     mesh_path = os.path.join(cache, f"mesh-{h}.npz")
     comps = None
     if os.path.exists(mesh_path):
@@ -331,12 +339,16 @@ def builtin_sdf_fns(name: str, scale: float):
     """The exact per-component distance functions of a built-in, scaled."""
 
     def scaled(fn):
-        return lambda p, band=np.inf: scale * fn(np.asarray(p) / scale, band=band / scale)
+        return lambda p, band=np.inf: (
+            scale * fn(np.asarray(p) / scale, band=band / scale)
+        )
 
     return [scaled(fn) for fn in _builtin.builtin_sdf(name)]
 
 
-def _load_mesh_model(name, source, scale, comps, h, t_pose, res, cache, n_surf, fns=None):
+def _load_mesh_model(
+    name, source, scale, comps, h, t_pose, res, cache, n_surf, fns=None
+):
     mesh_path = os.path.join(cache, f"mesh-{h}.npz")
     v, f = _concat(comps)
     if not os.path.exists(mesh_path):
@@ -346,8 +358,20 @@ def _load_mesh_model(name, source, scale, comps, h, t_pose, res, cache, n_surf, 
     grid, origin, spacing, _ = _grid.cached_grid(h, comps, int(res), cache, fns)
     pts, nrm = _sample_components(comps, n_surf, np.random.default_rng(0), fns)
     params = 0.5 * (v.max(0) - v.min(0))
-    return _make("mesh", name, source, scale, params, t_pose, (grid, origin, spacing),
-                 pts, nrm, h, mesh_path, int(res))
+    return _make(
+        "mesh",
+        name,
+        source,
+        scale,
+        params,
+        t_pose,
+        (grid, origin, spacing),
+        pts,
+        nrm,
+        h,
+        mesh_path,
+        int(res),
+    )
 
 
 def _sample_components(comps, n, rng, fns=None):
@@ -376,8 +400,20 @@ def _sample_components(comps, n, rng, fns=None):
     return np.concatenate(pts_all)[:n], np.concatenate(nrm_all)[:n]
 
 
-def _make(kind, name, source, scale, params, t_pose, grid, pts, nrm, h="", mesh_path=None,
-          res=None):
+def _make(
+    kind,
+    name,
+    source,
+    scale,
+    params,
+    t_pose,
+    grid,
+    pts,
+    nrm,
+    h="",
+    mesh_path=None,
+    res=None,
+):
     rot, t = t_pose[:3, :3], t_pose[:3, 3]
     pts_o = pts @ rot.T + t
     nrm_o = nrm @ rot.T

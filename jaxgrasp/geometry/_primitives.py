@@ -204,7 +204,9 @@ def primitive_mesh(kind: str, params, sections: int = 48):
     elif kind == "box":
         m = trimesh.creation.box(extents=2 * params)
     elif kind == "cylinder":
-        m = trimesh.creation.cylinder(radius=params[0], height=2 * params[1], sections=sections)
+        m = trimesh.creation.cylinder(
+            radius=params[0], height=2 * params[1], sections=sections
+        )
     elif kind == "capsule":
         m = trimesh.creation.capsule(
             height=2 * params[1], radius=params[0], count=[sections, sections]

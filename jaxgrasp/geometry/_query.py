@@ -75,7 +75,9 @@ def _sdf_and_normal(obj: ObjectModel, p):
     t = jnp.broadcast_to(pose[:3, 3], p2.shape)
     local = (p2 - t) @ rot  # R^T (p - t), row vectors
     if obj.kind == "mesh":
-        d, g = _grid.grid_sdf_and_grad(obj.grid, obj.grid_origin, obj.grid_spacing, local)
+        d, g = _grid.grid_sdf_and_grad(
+            obj.grid, obj.grid_origin, obj.grid_spacing, local
+        )
         n = _unit(g, jnp.array([0.0, 0.0, 1.0], dtype=dtype))
     else:
         d, n = _primitives.primitive_sdf_and_normal(obj.kind, obj.params, local)
@@ -197,15 +199,22 @@ def _hull(v):
     return verts.copy(), faces.astype(np.int64)
 
 
-def convex_pieces(obj: ObjectModel, method: str = "hull", *, cache_dir: str | None = None,
-                  threshold: float = 0.05):
+def convex_pieces(
+    obj: ObjectModel,
+    method: str = "hull",
+    *,
+    cache_dir: str | None = None,
+    threshold: float = 0.05,
+):
     """Convex pieces ``[(vertices (V, 3), faces (F, 3))]`` for physics, object frame.
 
     Args:
         method: ``"hull"`` (default): the convex hull, which is how MuJoCo collides a
             mesh geom anyway; built-in meshes always return their exact procedural
             pieces (see ``_builtin``). ``"coacd"``: approximate convex decomposition
-            with CoACD (the optional ``coacd`` package), cached by mesh hash.
+            with CoACD (the optional ``coacd`` package), cached by mesh hash. Measured
+            (coacd 1.0.14, threshold 0.05, 2 shared cores): pb_mug 6.3 s -> 21 pieces,
+            ycb_006_mustard_bottle 8.1 s -> 4 pieces; a cached call takes ~1 ms.
         cache_dir: cache for CoACD results (default ``default_cache_dir()``).
         threshold: CoACD concavity threshold.
     Returns:
@@ -213,7 +222,9 @@ def convex_pieces(obj: ObjectModel, method: str = "hull", *, cache_dir: str | No
         ``params`` and ``pose``), else a list of closed convex meshes.
     """
     if method not in ("hull", "coacd"):
-        raise ObjectError(f"convex_pieces method must be 'hull' or 'coacd', got {method!r}")
+        raise ObjectError(
+            f"convex_pieces method must be 'hull' or 'coacd', got {method!r}"
+        )
     if obj.kind != "mesh":
         return []
     rot, t = _pose_np(obj)
@@ -248,8 +259,14 @@ def _coacd_pieces(obj, v, f, cache_dir, threshold):
             out.append((allv[ov : ov + a], allf[of : of + b]))
             ov, of = ov + a, of + b
         return out
-    parts = coacd.run_coacd(coacd.Mesh(np.asarray(v), np.asarray(f)), threshold=threshold)
-    pieces = [(np.asarray(pv, np.float64), np.asarray(pf, np.int64)) for pv, pf in parts]
+    if hasattr(coacd, "set_log_level"):
+        coacd.set_log_level("error")
+    parts = coacd.run_coacd(
+        coacd.Mesh(np.asarray(v), np.asarray(f)), threshold=threshold
+    )
+    pieces = [
+        (np.asarray(pv, np.float64), np.asarray(pf, np.int64)) for pv, pf in parts
+    ]
     allv, allf = _concat(pieces)
     allf = np.concatenate([pf for _, pf in pieces])
     _grid.atomic_write_npz(
