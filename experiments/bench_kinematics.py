@@ -4,7 +4,7 @@ One "configuration" is one joint vector q of the Allegro hand; per configuration
 implementation produces the world pose of every body and the 6 x nv world point
 Jacobian (linear over angular rows) of the four fingertip body origins.
 
-- jaxgrasp: `forward_kinematics` + 4x `point_jacobian` in one `jax.jit`, batch-leading
+- jaxgrasp: `fk_and_jacobians` (one pass: poses + the 4 tip Jacobians) in `jax.jit`, batch-leading
   input and output (the public API).
 - MJX: `jax.jit(jax.vmap(...))` of `mjx.kinematics` + `mjx.com_pos` (MJX's `jac` needs
   `cdof` and `subtree_com`) + 4x `mjx.jac`.
@@ -158,18 +158,11 @@ def jaxgrasp_fn(hand: Any) -> Callable:
 
     import jaxgrasp
 
-    tip_idx = [hand.body_index(t) for t in TIPS]
-
     def f(hand: Any, q: Any) -> tuple[Any, Any]:
-        T = jaxgrasp.forward_kinematics(hand, q)  # (B, n_bodies, 4, 4)
-        J = jnp.stack(
-            [
-                jaxgrasp.point_jacobian(hand, q, t, T[:, i, :3, 3])
-                for t, i in zip(TIPS, tip_idx)
-            ],
-            axis=1,
-        )  # (B, 4, 6, n_joints)
-        return T, J
+        # One pass: all body poses, the 4 tip body origins and their Jacobians.
+        zeros = jnp.zeros((len(TIPS), 3), q.dtype)
+        T, _, J = jaxgrasp.fk_and_jacobians(hand, q, TIPS, zeros)
+        return T, J  # (B, n_bodies, 4, 4), (B, 4, 6, n_joints)
 
     return f
 

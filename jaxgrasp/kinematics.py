@@ -32,6 +32,7 @@ __all__ = [
     "site_poses",
     "point_jacobian",
     "contact_jacobians",
+    "fk_and_jacobians",
     "spatial_jacobian",
     "body_jacobian",
     "joint_torques",
@@ -86,6 +87,34 @@ def _hat(w: jax.Array) -> jax.Array:
     )
 
 
+def _materialize(*xs: jax.Array) -> list[jax.Array]:
+    """Force (n, B) arrays into memory before they are broadcast.
+
+    XLA's CPU backend fuses sin/cos into every consumer loop, so without this the
+    (n, 3, 4, B) exponential evaluates them 12 times per joint (3x slower end to end,
+    measured). `lax.optimization_barrier` is dropped by the CPU pipeline; a product with
+    the identity is not fused and is exact (one 1.0 * x per entry, HIGHEST precision).
+    """
+    x = jnp.concatenate(xs, axis=0)
+    eye = jnp.eye(x.shape[0], dtype=x.dtype)
+    x = jax.lax.dot(eye, x, precision=jax.lax.Precision.HIGHEST)
+    out, start = [], 0
+    for a in xs:
+        out.append(x[start: start + a.shape[0]])
+        start += a.shape[0]
+    return out
+
+
+def _take0(x: jax.Array, idx: Sequence[int]) -> jax.Array:
+    """x[idx] along axis 0 for static indices, as slices (XLA's CPU gather is slow)."""
+    idx = [int(i) for i in idx]
+    if idx == list(range(x.shape[0])):
+        return x
+    if idx and idx == list(range(idx[0], idx[0] + len(idx))):
+        return x[idx[0]: idx[0] + len(idx)]
+    return jnp.concatenate([x[i: i + 1] for i in idx], axis=0)
+
+
 def _levels(hand: HandModel) -> list[tuple[np.ndarray, np.ndarray]]:
     """Joints grouped by depth: [(joints at depth d, position of each one's parent joint
     in level d-1, or -1 for the root)]. Static (pure Python over the topology)."""
@@ -124,8 +153,8 @@ class _Chain:
         self.dtype = dtype = q.dtype
         n = hand.n_joints
         theta = q - hand.joint_ref[:, None]
-        s = jnp.sin(theta)[:, None, None, :]
-        c1 = (1.0 - jnp.cos(theta))[:, None, None, :]
+        s, c1 = _materialize(jnp.sin(theta), 1.0 - jnp.cos(theta))
+        s, c1 = s[:, None, None, :], c1[:, None, None, :]
         slide = np.array([t == "slide" for t in hand.joint_types])
         w = jnp.where(slide[:, None], 0.0, hand.joint_twists[:, 3:])
         K = _hat(w)
@@ -149,17 +178,17 @@ class _Chain:
         level_frames: list[jax.Array] = []
         order: list[np.ndarray] = []
         for d, (joints, par) in enumerate(_levels(hand)):
-            Ed = jnp.take(E, joints, axis=0)
+            Ed = _take0(E, joints)
             if d == 0:
                 F = Ed if base is None else _compose(base[None], Ed)
             else:
-                F = _compose(jnp.take(level_frames[-1], par, axis=0), Ed)
+                F = _compose(_take0(level_frames[-1], par), Ed)
             level_frames.append(F)
             order.append(joints)
         if n:
             cat = jnp.concatenate(level_frames, axis=0)
             inv = np.argsort(np.concatenate(order))
-            self.joint_frames = jnp.take(cat, inv, axis=0)  # (n, 3, 4, B), joint order
+            self.joint_frames = _take0(cat, inv)  # (n, 3, 4, B), joint order
         else:
             self.joint_frames = jnp.zeros((0, 3, 4, B), dtype)
 
@@ -174,7 +203,7 @@ class _Chain:
             [hand.body_chain[b][-1] + 1 if b >= 0 and hand.body_chain[b] else 0 for b in attach],
             dtype=np.int32,
         )
-        A = jnp.take(self._frames_ext(), idx, axis=0)
+        A = _take0(self._frames_ext(), idx)
         return _compose(A, T0[:, :3, :, None])
 
     def body_frames(self) -> jax.Array:
@@ -203,11 +232,19 @@ class _Chain:
     def point_columns(self, bodies: Sequence[int], x: jax.Array) -> jax.Array:
         """(K, 6, n, B) Jacobians of world points x (K, 3, B) attached to the bodies."""
         v, w = self.joint_twists_world()
-        lin = v[None] + _cross(w[None], x[:, None])  # (K, n, 3, B)
+        v, w = jnp.swapaxes(v, 0, 1), jnp.swapaxes(w, 0, 1)  # (3, n, B)
+        xk = x[:, :, None, :]  # (K, 3, 1, B)
+        lin = jnp.concatenate(
+            [
+                v[None, 0:1] + w[None, 1:2] * xk[:, 2:3] - w[None, 2:3] * xk[:, 1:2],
+                v[None, 1:2] + w[None, 2:3] * xk[:, 0:1] - w[None, 0:1] * xk[:, 2:3],
+                v[None, 2:3] + w[None, 0:1] * xk[:, 1:2] - w[None, 1:2] * xk[:, 0:1],
+            ],
+            axis=1,
+        )  # (K, 3, n, B): v' + w' x x
         ang = jnp.broadcast_to(w[None], lin.shape)
-        mask = jnp.asarray(self._mask(bodies), self.dtype)[:, :, None, None]
-        J = jnp.concatenate([lin, ang], axis=2) * mask  # (K, n, 6, B)
-        return jnp.swapaxes(J, 1, 2)
+        mask = jnp.asarray(self._mask(bodies), self.dtype)[:, None, :, None]
+        return jnp.concatenate([lin, ang], axis=1) * mask
 
     def spatial_columns(self, b: int) -> jax.Array:
         """(6, n, B) spatial Jacobian J^s: twist (v, w) of each joint in the world."""
@@ -378,13 +415,49 @@ def contact_jacobians(
     chain = _Chain(hand, q2, T2)
     xk = x  # (K, 3, B)
     if local:
-        F = chain.frames_of(idx, jnp.broadcast_to(jnp.eye(4, dtype=x.dtype), (K, 4, 4)))
+        F = chain.frames_of(idx, jnp.stack([hand.T_root_body0[b] for b in idx]))
         xk = _rot(F, x) + F[:, :, 3, :]
     xs = xk
     Js = chain.point_columns(idx, xk)
     X = jnp.moveaxis(xs, -1, 0).reshape(*batch, K, 3)
     J = jnp.moveaxis(Js, -1, 0).reshape(*batch, K, 6, hand.n_joints)
     return X, J
+
+
+def fk_and_jacobians(
+    hand: HandModel,
+    q: jax.Array,
+    bodies: Sequence[int | str],
+    points: jax.Array,
+    T_world_root: jax.Array | None = None,
+    *,
+    local: bool = True,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Body poses, K world points and their Jacobians from one forward pass.
+
+    What grasp code needs per step (and what bench_kinematics times): equivalent to
+    `forward_kinematics` + `contact_jacobians` without a second pass over the tree.
+
+    Returns:
+        (T (..., n_bodies, 4, 4), x_world (..., K, 3), J (..., K, 6, n_joints)).
+    """
+    idx = [_static_index(hand, b, "body") for b in bodies]
+    K = len(idx)
+    pts = jnp.asarray(points)
+    if pts.ndim < 2 or pts.shape[-2:] != (K, 3):
+        raise ValueError(f"points must have shape (..., {K}, 3) for {K} bodies, got {pts.shape}")
+    batch, q2, T2, (x,), hand = _prepare(hand, q, T_world_root, [(pts, 2)])
+    chain = _Chain(hand, q2, T2)
+    F = chain.body_frames()
+    if local:
+        Fk = jnp.concatenate([F[b: b + 1] for b in idx], axis=0)
+        x = _rot(Fk, x) + Fk[:, :, 3, :]
+    J = chain.point_columns(idx, x)
+    return (
+        _frames_to_matrices(F, batch),
+        jnp.moveaxis(x, -1, 0).reshape(*batch, K, 3),
+        jnp.moveaxis(J, -1, 0).reshape(*batch, K, 6, hand.n_joints),
+    )
 
 
 def spatial_jacobian(

@@ -285,6 +285,24 @@ def test_batched_equals_loop(chain_hand, batch):
         np.testing.assert_allclose(Jf[i], jg.point_jacobian(hand, qf[i], 1, pf[i], Tf[i]), atol=1e-14)
 
 
+def test_fk_and_jacobians_equals_separate_calls(chain_hand):
+    hand = chain_hand
+    rng = np.random.default_rng(9)
+    q = _random_q(hand, rng, 5)
+    T = _random_wrist(rng, 5)
+    bodies = (hand.n_bodies - 1, 1, 0)
+    local = rng.normal(size=(3, 3)) * 0.05
+    X, x, J = jg.fk_and_jacobians(hand, q, bodies, local, T)
+    x2, J2 = contact_jacobians(hand, q, bodies, np.broadcast_to(local, (5, 3, 3)), T, local=True)
+    np.testing.assert_allclose(X, jg.forward_kinematics(hand, q, T), atol=1e-14)
+    np.testing.assert_allclose(x, x2, atol=1e-14)
+    np.testing.assert_allclose(J, J2, atol=1e-14)
+    # Local points are in the body frames of forward_kinematics.
+    Xb = np.asarray(X)[:, list(bodies)]
+    ref = np.einsum("nkij,kj->nki", Xb[..., :3, :3], local) + Xb[..., :3, 3]
+    np.testing.assert_allclose(x, ref, atol=1e-14)
+
+
 def test_wrist_broadcasts_against_configurations(chain_hand):
     hand = chain_hand
     rng = np.random.default_rng(6)
