@@ -86,11 +86,20 @@ def _check_geometry(geom: HandGeometry, T: jax.Array) -> None:
 
 
 def _local_points(T_world_prim: jax.Array, x: jax.Array) -> jax.Array:
-    """Points x (..., P, 3) in each primitive's frame: (..., P, G, 3)."""
-    R = T_world_prim[..., :3, :3]  # (..., G, 3, 3)
-    t = T_world_prim[..., :3, 3]  # (..., G, 3)
-    rel = x[..., :, None, :] - t[..., None, :, :]  # (..., P, G, 3)
-    return jnp.einsum("...gji,...pgj->...pgi", R, rel)
+    """Points x (..., P, 3) in each primitive's frame: (..., P, G, 3).
+
+    Written as explicit multiply-adds over (..., P, G) so XLA fuses it with the SDF that
+    consumes it; an einsum here lowered to batched 3x3 dots over (batch, G), which cost
+    ~0.5 s per energy call at batch 256 on the CPU.
+    """
+    R = T_world_prim[..., None, :, :3, :3]  # (..., 1, G, 3, 3)
+    t = T_world_prim[..., None, :, :3, 3]  # (..., 1, G, 3)
+    rel = x[..., :, None, :] - t  # (..., P, G, 3)
+    cols = [
+        rel[..., 0] * R[..., 0, i] + rel[..., 1] * R[..., 1, i] + rel[..., 2] * R[..., 2, i]
+        for i in range(3)
+    ]
+    return jnp.stack(cols, axis=-1)
 
 
 def hand_sdf(geom: HandGeometry, T_world_bodies: Any, points: Any) -> jax.Array:

@@ -1,0 +1,240 @@
+"""The `jaxgrasp` command line: synthesize, validate, show, hands, objects."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+__all__ = ["main"]
+
+DEFAULT_HAND = "allegro"
+DEFAULT_OBJECT = "bottle"
+
+
+def _add_synthesize(sub: Any) -> None:
+    p = sub.add_parser(
+        "synthesize",
+        help="synthesize grasps of an object with a hand",
+        description=(
+            "Optimize a batch of candidate grasps (wrist pose + joints + contacts) with the "
+            "log-barrier force-closure energy, check them exactly, validate them in physics "
+            "and write the ones that hold."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--hand", default=DEFAULT_HAND,
+                   help="built-in hand name, 'menagerie:<robot>/<entry>', or an MJCF path")
+    p.add_argument("--object", default=DEFAULT_OBJECT,
+                   help="built-in object name, primitive ('sphere:0.035', 'box:0.03,0.04,0.05', "
+                        "'cylinder:0.03,0.06'), or a mesh file (OBJ/STL/PLY/GLB)")
+    p.add_argument("--scale", type=float, default=1.0, help="object scale (e.g. 0.001 for mm meshes)")
+    p.add_argument("--num", type=int, default=128, help="number of candidates to optimize")
+    p.add_argument("--seed", type=int, default=0, help="random seed (runs are deterministic)")
+    p.add_argument("--steps", type=int, default=None, help="optimizer steps (default: config)")
+    p.add_argument("--batch-size", type=int, default=None,
+                   help="candidates per compiled chunk (bounds memory)")
+    p.add_argument("--contacts", type=int, default=None, help="number of contacts K")
+    p.add_argument("--mu", type=float, default=None, help="friction coefficient for the metric")
+    p.add_argument("--out", default="grasps.npz", help="output .npz (JSON sidecar beside it)")
+    p.add_argument("--validate", choices=["auto", "mujoco", "mjx", "none"], default="auto",
+                   help="physics validation backend (auto: MJX on an accelerator, MuJoCo C on CPU)")
+    p.add_argument("--keep-all", action="store_true",
+                   help="write every candidate with its labels, not only those that pass")
+    p.add_argument("--picture", default=None,
+                   help="PNG of the best grasps (default: <out>.png; 'none' to skip)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _cmd_synthesize(args: argparse.Namespace) -> int:
+    from . import geometry, io
+    from .synthesis import SynthesisConfig, synthesize
+
+    overrides = {
+        k: v for k, v in dict(num=args.num, seed=args.seed, steps=args.steps,
+                              batch_size=args.batch_size, n_contacts=args.contacts,
+                              mu=args.mu).items() if v is not None
+    }
+    config = SynthesisConfig(**overrides)
+    t0 = time.time()
+    obj = geometry.load_object(args.object, scale=args.scale)
+    res = synthesize(args.hand, obj, config, progress=not args.quiet)
+    t_synth = time.time() - t0
+    n = config.num
+    status = res["status"]
+    extras = {k: v for k, v in res.items() if isinstance(v, np.ndarray) and v.shape[:1] == (n,)
+              and k not in ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos")}
+    hand = res["problem"].hand
+    grasps = io.GraspSet(
+        hand=args.hand, joint_names=hand.joint_names,
+        obj_path=args.object,
+        obj_scale=args.scale, obj_pose=[0, 0, 0, 1, 0, 0, 0],
+        pregrasp_qpos=res["pregrasp_qpos"], grasp_qpos=res["grasp_qpos"],
+        squeeze_qpos=res["squeeze_qpos"], extras=extras,
+        meta={"command": "synthesize", "hand": args.hand, "object": args.object,
+              "settings": res["info"]["config"], "versions": _versions(),
+              "synthesis_seconds": t_synth},
+    )
+    rows = [
+        ("candidates", n),
+        ("exact force closure", int(res["fc_exact"].sum())),
+        (f"penetration < {config.max_penetration * 1e3:.0f} mm", int((res["max_penetration"] < config.max_penetration).sum())),
+        (f"contact distance < {config.max_contact_distance * 1e3:.0f} mm",
+         int((res["max_contact_distance"] < config.max_contact_distance).sum())),
+        ("all of the above (status ok)", int((status == 0).sum())),
+    ]
+    t_val = 0.0
+    backend = _choose_backend(args.validate)
+    if backend is not None:
+        from . import validate
+
+        t1 = time.time()
+        grasps = validate.validate_grasps(grasps, backend=backend, progress=not args.quiet)
+        t_val = time.time() - t1
+        ok = grasps.extras["valid/success"].astype(bool)
+        rows.append((f"hold in physics ({backend})", int(ok.sum())))
+        if not args.keep_all:
+            grasps = grasps.select(ok)
+    elif not args.keep_all:
+        grasps = grasps.select(status == 0)
+    rows.append(("written", len(grasps)))
+    io.save_grasps(args.out, grasps)
+    print(_table(rows, [("synthesis", t_synth), ("validation", t_val)]))
+    print(f"wrote {args.out} ({len(grasps)} grasps) and {args.out}.json")
+    picture = args.picture or (os.path.splitext(args.out)[0] + ".png")
+    if picture != "none" and len(grasps):
+        try:
+            from . import viz
+
+            viz.render_grasps(grasps, picture)
+            print(f"wrote {picture}")
+        except Exception as e:  # rendering is a convenience: never lose the grasps for it
+            print(f"could not render {picture}: {e}", file=sys.stderr)
+    return 0
+
+
+def _choose_backend(choice: str) -> str | None:
+    if choice == "none":
+        return None
+    if choice != "auto":
+        return choice
+    import jax
+
+    return "mjx" if jax.default_backend() in ("gpu", "tpu") else "mujoco"
+
+
+def _versions() -> dict[str, str]:
+    from importlib import metadata
+
+    out = {}
+    for pkg in ("jaxgrasp", "jax", "jaxlib", "mujoco", "mujoco-mjx", "optax", "numpy", "trimesh"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def _table(rows: list[tuple[str, Any]], timing: list[tuple[str, float]]) -> str:
+    w = max(len(r[0]) for r in rows) + 2
+    lines = ["", f"{'':{w}}grasps", "-" * (w + 8)]
+    lines += [f"{name:<{w}}{value:>6}" for name, value in rows]
+    lines += ["-" * (w + 8)]
+    lines += [f"{name + ' time':<{w}}{sec:6.1f}s" for name, sec in timing]
+    return "\n".join(lines)
+
+
+def _add_validate(sub: Any) -> None:
+    p = sub.add_parser("validate", help="close and shake grasps from a file in physics",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("file", help="grasp .npz file")
+    p.add_argument("--backend", choices=["mujoco", "mjx"], default="mujoco")
+    p.add_argument("--out", default=None, help="output file (default: overwrite FILE with labels)")
+    p.add_argument("--quiet", action="store_true")
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from . import io, validate
+
+    grasps = io.load_grasps(args.file)
+    t0 = time.time()
+    grasps = validate.validate_grasps(grasps, backend=args.backend, progress=not args.quiet)
+    ok = grasps.extras["valid/success"].astype(bool)
+    out = args.out or args.file
+    io.save_grasps(out, grasps)
+    pen = grasps.extras.get("valid/penetration_depth")
+    rows = [("grasps", len(grasps)), ("hold in physics", int(ok.sum()))]
+    print(_table(rows, [("validation", time.time() - t0)]))
+    if pen is not None and len(pen):
+        print(f"success rate {ok.mean():.1%}; penetration at grasp: median "
+              f"{1e3 * float(np.median(pen)):.2f} mm, max {1e3 * float(max(pen)):.2f} mm")
+    print(f"wrote {out}")
+    return 0
+
+
+def _add_show(sub: Any) -> None:
+    p = sub.add_parser("show", help="render the best grasps of a file to a PNG grid",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("file")
+    p.add_argument("--out", default=None, help="PNG path (default: FILE with .png)")
+    p.add_argument("--num", type=int, default=9, help="how many grasps (best first)")
+    p.add_argument("--size", type=int, default=320, help="tile size in pixels")
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from . import io, viz
+
+    grasps = io.load_grasps(args.file)
+    out = args.out or os.path.splitext(args.file)[0] + ".png"
+    viz.render_grasps(grasps, out, num=args.num, size=args.size)
+    print(f"wrote {out}")
+    return 0
+
+
+def _add_list(sub: Any) -> None:
+    sub.add_parser("hands", help="list built-in hands")
+    sub.add_parser("objects", help="list built-in objects")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="jaxgrasp",
+        description="Batched dexterous grasp synthesis and validation on a CPU.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_synthesize(sub)
+    _add_validate(sub)
+    _add_show(sub)
+    _add_list(sub)
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "synthesize":
+            return _cmd_synthesize(args)
+        if args.command == "validate":
+            return _cmd_validate(args)
+        if args.command == "show":
+            return _cmd_show(args)
+        if args.command == "hands":
+            from .hand import builtin_hands
+
+            print(json.dumps(builtin_hands(), indent=2))
+            return 0
+        if args.command == "objects":
+            from .geometry import builtin_objects
+
+            print(json.dumps(builtin_objects(), indent=2))
+            return 0
+    except (ValueError, FileNotFoundError, KeyError) as e:
+        # Bad input: say what to fix, without a traceback from deep inside a library.
+        print(f"jaxgrasp {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,181 @@
+"""The grasp energy: force closure + contact distance + penetration + limits.
+
+One candidate grasp is a wrist pose ``T_world_root`` (the pose of the hand MJCF's world
+frame; the object sits at the world origin in its own frame), a joint vector ``q`` and a
+choice of K contact candidates (points with outward normals on the finger links). Its
+energy is the weighted sum of
+
+* ``fc``: ``-force_closure_metric`` of the chosen contacts, with the object's inward
+  normals at those points (the metric is positive for force closure, so low is good);
+  clipped above at ``fc_cap`` so that a grasp that already closes is not pushed to
+  ever larger margins at the expense of the other terms;
+* ``distance``: sum of |signed distance| of the chosen contacts to the object surface;
+* ``pen_hand``: depth of hand surface samples inside the object (sum of relu(-sdf));
+* ``pen_object``: depth of object surface samples inside the hand primitives;
+* ``self``: self-penetration of non-adjacent hand links;
+* ``limits``: joint-limit violation (zero after projection; reported for honesty);
+* ``table``: hand points below an optional table plane ``z = table_height``.
+
+All terms are per candidate; `energy_terms` returns each, so users see why a grasp
+scored as it did. Pure JAX: no MuJoCo, no trimesh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from . import collision as _collision
+from . import geometry as _geometry
+from .hand import HandModel
+from .kinematics import forward_kinematics
+from .metrics import force_closure_metric
+
+__all__ = ["EnergyWeights", "GraspProblem", "energy_terms", "total_energy", "TERMS"]
+
+TERMS = ("fc", "distance", "pen_hand", "pen_object", "self", "limits", "table")
+
+
+@dataclass(frozen=True)
+class EnergyWeights:
+    """Weights of the energy terms (documented defaults; none is tuned per hand/object).
+
+    The scales: distances are in metres, so a contact 1 cm off the surface costs
+    ``distance * 0.01``; the force-closure metric is dimensionless, O(0.1) for good
+    grasps. Penetration is weighted well above distance so that the optimizer prefers
+    touching to pushing in.
+    """
+
+    fc: float = 10.0
+    distance: float = 100.0
+    pen_hand: float = 300.0
+    pen_object: float = 300.0
+    self: float = 100.0
+    limits: float = 100.0
+    table: float = 100.0
+    fc_cap: float = 0.05
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in TERMS}
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class GraspProblem:
+    """Everything the energy needs that does not change during optimization.
+
+    Attributes:
+        hand: the kinematic model.
+        geom: the hand's collision primitives (`jaxgrasp.collision.HandGeometry`).
+        obj: the object (`jaxgrasp.geometry.ObjectModel`), in the world frame.
+        cand_points, cand_normals: (M, 3) contact candidates in their bodies' frames
+            (outward normals).
+        hand_points: (P, 3) hand surface samples in their bodies' frames.
+        object_points: (S, 3) object surface samples (world = object frame).
+        mu: friction coefficient used by the metric.
+        contact_slots, contact_counts: contact k chooses among
+            ``contact_slots[k, :contact_counts[k]]`` (its finger's candidates).
+        table_height: z of an optional table plane (``-inf`` for none).
+        cand_body, hand_point_body: static body index per candidate / sample.
+        contact_model: metric contact model (static).
+    """
+
+    hand: HandModel
+    geom: Any
+    obj: Any
+    cand_points: jax.Array
+    cand_normals: jax.Array
+    hand_points: jax.Array
+    object_points: jax.Array
+    mu: jax.Array
+    table_height: jax.Array
+    contact_slots: jax.Array  # (K, W) candidate indices each contact may take
+    contact_counts: jax.Array  # (K,) how many of each row are distinct
+    cand_body: tuple[int, ...] = field(metadata=dict(static=True))
+    hand_point_body: tuple[int, ...] = field(metadata=dict(static=True))
+    contact_model: str = field(default="point_friction", metadata=dict(static=True))
+
+
+def _points_world(T_bodies: jax.Array, bodies: tuple[int, ...], local: jax.Array) -> jax.Array:
+    """World coordinates of per-body local points: (..., nb, 4, 4), (M, 3) -> (..., M, 3)."""
+    idx = jnp.asarray(bodies, dtype=jnp.int32)
+    T = jnp.take(T_bodies, idx, axis=-3)  # (..., M, 4, 4)
+    return jnp.einsum("...mij,mj->...mi", T[..., :3, :3], local) + T[..., :3, 3]
+
+
+def _dirs_world(T_bodies: jax.Array, bodies: tuple[int, ...], local: jax.Array) -> jax.Array:
+    idx = jnp.asarray(bodies, dtype=jnp.int32)
+    T = jnp.take(T_bodies, idx, axis=-3)
+    return jnp.einsum("...mij,mj->...mi", T[..., :3, :3], local)
+
+
+def energy_terms(
+    problem: GraspProblem,
+    T_world_root: jax.Array,
+    q: jax.Array,
+    contact_idx: jax.Array,
+    fc_cap: float = EnergyWeights.fc_cap,
+    metric_options: tuple[tuple[str, Any], ...] = (),
+) -> dict[str, jax.Array]:
+    """All energy terms of a batch of candidates.
+
+    Args:
+        problem: the `GraspProblem`.
+        fc_cap: the force-closure term is ``-min(metric, fc_cap)``.
+        metric_options: extra keyword arguments of `force_closure_metric` as a tuple of
+            pairs (hashable, so it can be static under jit), e.g. fewer barrier stages.
+        T_world_root: (B, 4, 4) wrist poses.
+        q: (B, n_joints).
+        contact_idx: (B, K) int indices into the contact candidates.
+
+    Returns:
+        dict term -> (B,) values, plus ``"metric"`` (the force-closure metric itself) and
+        ``"contact_sdf"`` (B, K) for reporting.
+    """
+    hand = problem.hand
+    T_bodies = forward_kinematics(hand, q, T_world_root)  # (B, nb, 4, 4)
+
+    # Contacts: world points of the chosen candidates, object normals there.
+    cand_x = _points_world(T_bodies, problem.cand_body, problem.cand_points)  # (B, M, 3)
+    x_c = jnp.take_along_axis(cand_x, contact_idx[..., None], axis=-2)  # (B, K, 3)
+    sdf_c, n_out = _geometry.object_sdf_and_normal(problem.obj, x_c)
+    gamma = 0.02 if problem.contact_model == "soft_finger" else None
+    metric = force_closure_metric(x_c, -n_out, problem.mu, model=problem.contact_model,
+                                  gamma=gamma, **dict(metric_options))
+    e_fc = -jnp.minimum(metric, fc_cap)
+    e_dis = jnp.sum(jnp.abs(sdf_c), axis=-1)
+
+    # Hand into object.
+    hx = _points_world(T_bodies, problem.hand_point_body, problem.hand_points)  # (B, P, 3)
+    sdf_h = _geometry.object_sdf(problem.obj, hx)
+    e_pen_h = jnp.sum(jax.nn.relu(-sdf_h), axis=-1)
+
+    # Object into hand.
+    B = q.shape[0]
+    ox = jnp.broadcast_to(problem.object_points, (B, *problem.object_points.shape))
+    d_o = _collision.hand_sdf(problem.geom, T_bodies, ox)  # (B, S)
+    e_pen_o = jnp.sum(jax.nn.relu(-d_o), axis=-1)
+
+    e_self = _collision.self_penetration(problem.geom, T_bodies)
+    e_lim = jnp.sum(jax.nn.relu(q - hand.joint_upper[None]) + jax.nn.relu(hand.joint_lower[None] - q),
+                    axis=-1)
+    e_table = jnp.sum(jax.nn.relu(problem.table_height - hx[..., 2]), axis=-1)
+    return {
+        "fc": e_fc,
+        "distance": e_dis,
+        "pen_hand": e_pen_h,
+        "pen_object": e_pen_o,
+        "self": e_self,
+        "limits": e_lim,
+        "table": e_table,
+        "metric": metric,
+        "contact_sdf": sdf_c,
+    }
+
+
+def total_energy(terms: dict[str, jax.Array], weights: EnergyWeights) -> jax.Array:
+    """Weighted sum over `TERMS`, (B,)."""
+    return sum(getattr(weights, k) * terms[k] for k in TERMS)

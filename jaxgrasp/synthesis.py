@@ -1,0 +1,550 @@
+"""Batched grasp synthesis: initialize on the object, descend the energy with optax.
+
+The data path (docs/architecture.md): a hand and an object become a `GraspProblem`;
+`initialize` places a batch of candidates around the object; `optimize` runs a jitted
+block of optax steps at a time (one compile per hand, object and batch shape) with annealed
+contact switching; `finalize` computes exact force closure, Ferrari-Canny epsilon,
+pre-grasp and squeeze configurations, and statuses; `synthesize` chunks and assembles a
+`jaxgrasp.io.GraspSet`.
+
+Choices (documented defaults; nothing is tuned per hand or per object):
+
+* Wrist rotation is updated in the tangent space: the optimizer sees a rotation vector
+  ``w`` (reset to zero each step) and the rotation is retracted ``R <- R exp(w)`` with
+  `jaxgrasp.lie.so3_exp`; translation and joints are plain Euclidean parameters. Adam
+  with per-group learning rates (metres and radians differ) and an exponential decay.
+* Joint limits by projection (`optax.projections.projection_box`).
+* Contact assignment: each of the K contacts indexes one of M candidates on the finger
+  links; every step each contact proposes a random new candidate with probability
+  ``switch_prob`` and the proposal is accepted by the Metropolis rule at a temperature
+  that decays geometrically to ``temperature_final`` (simulated annealing, as
+  DexGraspNet).
+* Pre-grasp: fingers opened so that every contact moves ``pregrasp_distance`` back along
+  the object normal (least-squares joint step through the contact Jacobian). Squeeze:
+  the joint offset at which the hand's position servos press each contact with
+  ``squeeze_force`` newtons into the object, ``dq = K_p^-1 J^T f`` (per-joint gains from
+  the hand's actuators).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from functools import partial
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import collision as _collision
+from . import geometry as _geometry
+from . import lie
+from .energy import TERMS, EnergyWeights, GraspProblem, energy_terms, total_energy
+from .hand import HandModel, load_hand
+from .kinematics import contact_jacobians, forward_kinematics
+
+__all__ = [
+    "SynthesisConfig",
+    "GraspBatch",
+    "build_problem",
+    "initialize",
+    "optimize",
+    "finalize",
+    "synthesize",
+]
+
+
+@dataclass(frozen=True)
+class SynthesisConfig:
+    """Settings of a synthesis run (all have documented defaults)."""
+
+    num: int = 256  # grasps asked for (candidates optimized)
+    seed: int = 0
+    steps: int = 300  # optimizer steps per candidate
+    batch_size: int = 256  # candidates per compiled chunk (bounds memory)
+    block: int = 25  # steps per compiled block (progress granularity)
+    # Contacts: one per finger by default (each contact switches among its finger's
+    # candidates); an int K instead draws K contacts from all candidates.
+    n_contacts: int | None = None
+    mu: float = 0.6  # friction used by the metric (the validation protocol's 0.6)
+    # None: point contacts with friction, or soft fingers when there are < 3 contacts
+    # (two point contacts can never resist a torque about the line between them).
+    contact_model: str | None = None
+    lr_translation: float = 2e-3  # metres per step (Adam's step scale)
+    lr_rotation: float = 2e-2  # radians per step
+    lr_joints: float = 3e-2  # radians per step
+    lr_decay: float = 0.1  # learning rate at the last step / at the first
+    switch_prob: float = 0.1
+    temperature: float = 0.5
+    temperature_final: float = 1e-3
+    init_distance: tuple[float, float] = (0.0, 0.02)  # grasp centre off the surface (m)
+    init_cone_deg: float = 25.0  # approach jitter around the surface normal
+    init_joint_jitter: float = 0.15  # rad
+    n_hand_points_per_geom: int = 12
+    n_object_points: int = 384
+    table_height: float | None = None
+    weights: EnergyWeights = field(default_factory=EnergyWeights)
+    # The inner barrier solve during optimization: fewer path-following stages than the
+    # metric's default (36 ms vs 106 ms per 256 grasps; the sign agrees with the full
+    # solve on ~98% of random grasps). Final values use the full solve.
+    metric_options: tuple[tuple[str, Any], ...] = (
+        ("n_stages", 6), ("steps_per_stage", 2), ("n_final", 4))
+    pregrasp_distance: float = 0.015
+    squeeze_force: float = 1.0
+    # Acceptance thresholds for the summary and the "ok" status.
+    max_penetration: float = 1e-3
+    max_contact_distance: float = 2e-3
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class GraspBatch:
+    """A batch of candidates being optimized (batch axis leading).
+
+    Attributes:
+        t: (B, 3) wrist translation; R: (B, 3, 3) wrist rotation (T_world_root).
+        q: (B, n_joints); contact_idx: (B, K) int32 candidate indices.
+    """
+
+    t: jax.Array
+    R: jax.Array
+    q: jax.Array
+    contact_idx: jax.Array
+
+    def T_world_root(self) -> jax.Array:
+        return lie.make_transform(self.R, self.t)
+
+
+# ---------------------------------------------------------------------------------------
+# Problem set-up
+# ---------------------------------------------------------------------------------------
+
+
+def build_problem(
+    hand_spec: Any, obj: Any, config: SynthesisConfig = SynthesisConfig()
+) -> tuple[GraspProblem, dict[str, Any]]:
+    """Load hand geometry and contact candidates and sample the object: a `GraspProblem`.
+
+    Args:
+        hand_spec: anything `load_hand` accepts.
+        obj: an `ObjectModel` (`jaxgrasp.geometry.load_object`).
+
+    Returns:
+        (problem, info): info holds the canonical posture and the hand's approach frame.
+    """
+    hand = hand_spec if isinstance(hand_spec, HandModel) else load_hand(hand_spec)
+    geom = _collision.hand_geometry(hand_spec if isinstance(hand_spec, str) else hand.source, hand)
+    cands = _collision.contact_candidates(geom, hand)
+    hs = _collision.hand_surface_points(geom, config.n_hand_points_per_geom)
+    op, _ = _geometry.sample_surface(obj, config.n_object_points, seed=config.seed)
+    K = config.n_contacts
+    fingers = sorted({f for f in cands.finger if f >= 0})
+    if K is None:
+        groups = [[m for m, f in enumerate(cands.finger) if f == g] for g in fingers]
+    else:
+        groups = [list(range(len(cands.body)))] * int(K)
+    if not groups or any(not g for g in groups):
+        raise ValueError("the hand has no contact candidates to choose contacts from")
+    width = max(len(g) for g in groups)
+    # (K, width) candidate indices per contact slot, padded by repetition.
+    slots = np.array([[g[i % len(g)] for i in range(width)] for g in groups], np.int32)
+    counts = np.array([len(g) for g in groups], np.int32)
+    model = config.contact_model or ("soft_finger" if len(groups) < 3 else "point_friction")
+    problem = GraspProblem(
+        hand=hand,
+        geom=geom,
+        obj=obj,
+        cand_points=jnp.asarray(cands.points),
+        cand_normals=jnp.asarray(cands.normals),
+        hand_points=jnp.asarray(hs.points),
+        object_points=jnp.asarray(op),
+        mu=jnp.asarray(config.mu),
+        table_height=jnp.asarray(-jnp.inf if config.table_height is None else config.table_height),
+        cand_body=tuple(int(b) for b in cands.body),
+        hand_point_body=tuple(int(b) for b in hs.body),
+        contact_model=model,
+        contact_slots=jnp.asarray(slots),
+        contact_counts=jnp.asarray(counts),
+    )
+    return problem, approach_frame(problem)
+
+
+def canonical_posture(hand: HandModel) -> np.ndarray:
+    """Zero (clipped into range), bent 30% toward the larger side of asymmetric ranges.
+
+    Finger flexion ranges are asymmetric (e.g. Allegro's -0.2..1.6), abduction ranges
+    symmetric: this gives a slightly closed, unspread hand for any MJCF hand.
+    """
+    lo = np.asarray(hand.joint_lower)
+    hi = np.asarray(hand.joint_upper)
+    lo_f = np.where(np.isfinite(lo), lo, -np.pi)
+    hi_f = np.where(np.isfinite(hi), hi, np.pi)
+    c0 = np.clip(0.0, lo_f, hi_f)
+    return np.clip(c0 + 0.3 * ((hi_f - c0) - (c0 - lo_f)) / 2, lo_f, hi_f)
+
+
+def approach_frame(problem: GraspProblem) -> dict[str, Any]:
+    """The hand's grasp centre and approach direction in its root frame.
+
+    At the canonical posture: grasp centre = centroid of the contact candidates; approach
+    direction = the normalized sum of their outward normals (pads of a closing hand face
+    the grasp region, so their sum points from the palm into it).
+    """
+    hand = problem.hand
+    q_c = canonical_posture(hand)
+    T = np.asarray(forward_kinematics(hand, q_c))
+    idx = np.asarray(problem.cand_body)
+    R = T[idx, :3, :3]
+    x = np.einsum("mij,mj->mi", R, np.asarray(problem.cand_points)) + T[idx, :3, 3]
+    n = np.einsum("mij,mj->mi", R, np.asarray(problem.cand_normals))
+    centre = x.mean(axis=0)
+    a = n.sum(axis=0)
+    if np.linalg.norm(a) < 1e-6 * len(n):
+        a = centre - T[0, :3, 3]
+    a = a / np.linalg.norm(a)
+    return {"q_canonical": q_c, "grasp_centre": centre, "approach": a}
+
+
+# ---------------------------------------------------------------------------------------
+# Initialization
+# ---------------------------------------------------------------------------------------
+
+
+def _rotation_aligning(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotations (B, 3, 3) taking unit a (3,) onto unit b (B, 3) (the shortest arc)."""
+    v = np.cross(a[None], b)
+    c = b @ a
+    s = np.linalg.norm(v, axis=-1)
+    axis = np.where(s[:, None] > 1e-9, v / np.maximum(s, 1e-12)[:, None],
+                    _any_perpendicular(a)[None])
+    angle = np.arctan2(s, c)
+    return np.asarray(lie.so3_exp(jnp.asarray(axis * angle[:, None])))
+
+
+def _any_perpendicular(a: np.ndarray) -> np.ndarray:
+    e = np.eye(3)[np.argmin(np.abs(a))]
+    p = np.cross(a, e)
+    return p / np.linalg.norm(p)
+
+
+def initialize(
+    problem: GraspProblem, info: dict[str, Any], num: int, config: SynthesisConfig, seed: int
+) -> GraspBatch:
+    """Candidates around the object, palm toward its surface, reproducible from `seed`.
+
+    A surface sample s with outward normal n is drawn per candidate; the hand's approach
+    direction is aligned with -n jittered inside a cone of ``init_cone_deg``, rolled
+    uniformly about it, and the grasp centre placed at s + d n, d uniform in
+    ``init_distance``. Joints: the canonical posture plus uniform jitter, clipped.
+    """
+    rng = np.random.default_rng(seed)
+    obj_pts = np.asarray(problem.object_points)
+    pts, normals = _geometry.sample_surface(problem.obj, num, seed=seed + 7919)
+    pts, normals = np.asarray(pts), np.asarray(normals)
+    # Approach direction: -n jittered uniformly within a cone.
+    cone = math.radians(config.init_cone_deg)
+    cos_t = rng.uniform(math.cos(cone), 1.0, num)
+    phi = rng.uniform(0, 2 * math.pi, num)
+    sin_t = np.sqrt(1 - cos_t**2)
+    base = _rotation_aligning(np.array([0.0, 0.0, 1.0]), -normals)
+    local = np.stack([sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t], -1)
+    d_world = np.einsum("bij,bj->bi", base, local)
+    R_align = _rotation_aligning(info["approach"], d_world)
+    roll = rng.uniform(-math.pi, math.pi, num)
+    R_roll = np.asarray(lie.so3_exp(jnp.asarray(d_world * roll[:, None])))
+    R = np.einsum("bij,bjk->bik", R_roll, R_align)
+    dist = rng.uniform(*config.init_distance, num)
+    centre_world = pts + dist[:, None] * normals
+    t = centre_world - np.einsum("bij,j->bi", R, info["grasp_centre"])
+    hand = problem.hand
+    q = info["q_canonical"][None] + rng.uniform(-1, 1, (num, hand.n_joints)) * config.init_joint_jitter
+    q = np.clip(q, np.asarray(hand.joint_lower), np.asarray(hand.joint_upper))
+    slots = np.asarray(problem.contact_slots)
+    counts = np.asarray(problem.contact_counts)
+    pick = (rng.random((num, len(counts))) * counts[None]).astype(np.int32)
+    idx = slots[np.arange(len(counts))[None], pick]
+    del obj_pts
+    dtype = problem.hand.joint_twists.dtype
+    return GraspBatch(
+        t=jnp.asarray(t, dtype), R=jnp.asarray(R, dtype), q=jnp.asarray(q, dtype),
+        contact_idx=jnp.asarray(idx, jnp.int32),
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# Optimization
+# ---------------------------------------------------------------------------------------
+
+
+def _optimizer(config: SynthesisConfig) -> optax.GradientTransformation:
+    def adam(lr):
+        sched = optax.exponential_decay(lr, config.steps, config.lr_decay)
+        return optax.adam(sched)
+
+    return optax.multi_transform(
+        {"t": adam(config.lr_translation), "w": adam(config.lr_rotation), "q": adam(config.lr_joints)},
+        {"t": "t", "w": "w", "q": "q"},
+    )
+
+
+def _energy(problem, config, t, R, w, q, idx):
+    weights = config.weights
+    T = lie.make_transform(R @ lie.so3_exp(w), t)
+    terms = energy_terms(problem, T, q, idx, fc_cap=weights.fc_cap,
+                         metric_options=config.metric_options)
+    return total_energy(terms, weights), terms
+
+
+@partial(jax.jit, static_argnames=("config", "n_steps"))
+def _run_block(problem, state: GraspBatch, opt_state, key, step0, config: SynthesisConfig,
+               n_steps: int):
+    """`n_steps` optimizer steps with contact switching, one compiled function."""
+    opt = _optimizer(config)
+    lower = problem.hand.joint_lower
+    upper = problem.hand.joint_upper
+    decay = (config.temperature_final / config.temperature) ** (1.0 / max(config.steps, 1))
+
+    def loss(params, R, idx):
+        E, terms = _energy(problem, config, params["t"], R, params["w"], params["q"], idx)
+        return jnp.sum(E), (E, terms)
+
+    def step(carry, k):
+        state, opt_state, key = carry
+        key, k1, k2, k3 = jax.random.split(key, 4)
+        params = {"t": state.t, "w": jnp.zeros_like(state.t), "q": state.q}
+        (_, (E, _)), grads = jax.value_and_grad(loss, has_aux=True)(params, state.R, state.contact_idx)
+        # Annealed contact switching at the current pose.
+        temp = config.temperature * decay ** (step0 + k)
+        propose = jax.random.uniform(k1, state.contact_idx.shape) < config.switch_prob
+        counts = problem.contact_counts[None].astype(jnp.float32)
+        pick = (jax.random.uniform(k2, state.contact_idx.shape) * counts).astype(jnp.int32)
+        pick = jnp.minimum(pick, problem.contact_counts[None] - 1)
+        slots = jnp.broadcast_to(problem.contact_slots[None], (pick.shape[0], *problem.contact_slots.shape))
+        proposal = jnp.take_along_axis(slots, pick[..., None], axis=-1)[..., 0]
+        new_idx = jnp.where(propose, proposal, state.contact_idx)
+        E_new, _ = _energy(problem, config, state.t, state.R, params["w"], state.q, new_idx)
+        accept = jax.random.uniform(k3, E.shape) < jnp.exp(jnp.minimum((E - E_new) / temp, 0.0))
+        idx = jnp.where(accept[:, None], new_idx, state.contact_idx)
+        # Gradient step, retraction, projection.
+        grads = jax.tree_util.tree_map(lambda g: jnp.where(jnp.isfinite(g), g, 0.0), grads)
+        updates, opt_state = opt.update(grads, opt_state, params)
+        params = optax.apply_updates(params, updates)
+        R = state.R @ lie.so3_exp(params["w"])
+        q = optax.projections.projection_box(params["q"], lower[None], upper[None])
+        return (GraspBatch(params["t"], R, q, idx), opt_state, key), jnp.mean(jnp.minimum(E, E_new))
+
+    (state, opt_state, key), energies = jax.lax.scan(
+        step, (state, opt_state, key), jnp.arange(n_steps)
+    )
+    return state, opt_state, key, energies
+
+
+def optimize(
+    problem: GraspProblem,
+    state: GraspBatch,
+    config: SynthesisConfig,
+    key: jax.Array,
+    progress: Callable[[int, float], None] | None = None,
+) -> tuple[GraspBatch, np.ndarray]:
+    """Run ``config.steps`` steps in compiled blocks; returns the state and mean energies."""
+    opt = _optimizer(config)
+    params = {"t": state.t, "w": jnp.zeros_like(state.t), "q": state.q}
+    opt_state = opt.init(params)
+    curve = []
+    done = 0
+    while done < config.steps:
+        n = min(config.block, config.steps - done)
+        state, opt_state, key, energies = _run_block(
+            problem, state, opt_state, key, jnp.asarray(done), config, n
+        )
+        curve.append(np.asarray(energies))
+        done += n
+        if progress is not None:
+            progress(done, float(curve[-1][-1]))
+    return state, np.concatenate(curve)
+
+
+# ---------------------------------------------------------------------------------------
+# Results
+# ---------------------------------------------------------------------------------------
+
+# Torsional friction coefficient (metres) of soft-finger contacts: the validation
+# protocol's torsional friction 0.02 (MuJoCo's condim 4 torsion is a length).
+_TORSION = 0.02
+
+STATUS = ("ok", "not_force_closure", "penetration", "contact_far", "nonfinite")
+
+
+@partial(jax.jit, static_argnames=("config",))
+def _final_terms(problem, state: GraspBatch, config: SynthesisConfig):
+    T = state.T_world_root()
+    terms = energy_terms(problem, T, state.q, state.contact_idx, fc_cap=config.weights.fc_cap)
+    terms["total"] = total_energy(terms, config.weights)
+    T_bodies = forward_kinematics(problem.hand, state.q, T)
+    idx = state.contact_idx
+    bodies = jnp.asarray(problem.cand_body, jnp.int32)[idx]  # (B, K)
+    Tb = jnp.take_along_axis(T_bodies, bodies[..., None, None], axis=1)  # (B, K, 4, 4)
+    local = problem.cand_points[idx]  # (B, K, 3)
+    x = jnp.einsum("bkij,bkj->bki", Tb[..., :3, :3], local) + Tb[..., :3, 3]
+    _, n_out = _geometry.object_sdf_and_normal(problem.obj, x)
+    hx = jnp.einsum(
+        "bmij,mj->bmi",
+        jnp.take(T_bodies, jnp.asarray(problem.hand_point_body, jnp.int32), axis=1)[..., :3, :3],
+        problem.hand_points,
+    ) + jnp.take(T_bodies, jnp.asarray(problem.hand_point_body, jnp.int32), axis=1)[..., :3, 3]
+    pen_h = jnp.max(jax.nn.relu(-_geometry.object_sdf(problem.obj, hx)), axis=-1)
+    d_o = _collision.hand_sdf(problem.geom, T_bodies,
+                              jnp.broadcast_to(problem.object_points, (idx.shape[0], *problem.object_points.shape)))
+    pen_o = jnp.max(jax.nn.relu(-d_o), axis=-1)
+    return terms, x, -n_out, jnp.maximum(pen_h, pen_o)
+
+
+def _joint_gains(hand: HandModel) -> np.ndarray:
+    """Position-servo stiffness seen by each joint (1 where no position actuator acts)."""
+    kp = np.zeros(hand.n_joints)
+    for a in hand.actuators:
+        if a.kind != "position":
+            continue
+        if a.transmission == "joint":
+            kp[a.target] += a.kp * a.gear**2
+        else:
+            c = hand.couplings[a.target]
+            for j, coef in zip(c.joints, c.coef):
+                kp[j] += a.kp * (a.gear * coef) ** 2
+    return np.where(kp > 0, kp, 1.0)
+
+
+def _pregrasp_and_squeeze(problem, state, x, n_in, config):
+    hand = problem.hand
+    bodies = np.asarray(problem.cand_body)[np.asarray(state.contact_idx)]  # (B, K)
+    B, K = bodies.shape
+    q = np.asarray(state.q)
+    T = np.asarray(state.T_world_root())
+    q_pre = np.empty_like(q)
+    q_sq = np.empty_like(q)
+    kp = _joint_gains(hand)
+    lower, upper = np.asarray(hand.joint_lower), np.asarray(hand.joint_upper)
+    for b in range(B):  # small per-grasp linear algebra; the Jacobians share one call
+        _, J = contact_jacobians(hand, q[b], tuple(int(i) for i in bodies[b]), x[b], T[b])
+        Jl = np.asarray(J)[:, :3, :]  # (K, 3, n)
+        A = np.einsum("ki,kin->kn", n_in[b], Jl)  # normal rows: d(normal motion)/dq
+        dq_open = np.linalg.pinv(A) @ (-config.pregrasp_distance * np.ones(K))
+        q_pre[b] = np.clip(q[b] + dq_open, lower, upper)
+        tau = np.einsum("kin,ki->n", Jl, config.squeeze_force * n_in[b])
+        q_sq[b] = np.clip(q[b] + tau / kp, lower, upper)
+    return q_pre, q_sq
+
+
+def finalize(problem: GraspProblem, state: GraspBatch, config: SynthesisConfig) -> dict[str, np.ndarray]:
+    """Exact checks, statuses, pre-grasp/grasp/squeeze qpos for a batch (NumPy out)."""
+    from . import analysis
+
+    terms, x, n_in, pen = jax.device_get(_final_terms(problem, state, config))
+    x, n_in = np.asarray(x), np.asarray(n_in)
+    model = problem.contact_model
+    gamma = _TORSION if model == "soft_finger" else None
+    fc = analysis.is_force_closure(x, n_in, config.mu, model=model, gamma=gamma)
+    eps = analysis.ferrari_canny(x, n_in, config.mu, norm="L1", model=model, gamma=gamma)
+    dist = np.max(np.abs(terms["contact_sdf"]), axis=-1)
+    q_pre, q_sq = _pregrasp_and_squeeze(problem, state, x, n_in, config)
+    T = np.asarray(state.T_world_root())
+    wrist = np.concatenate([T[:, :3, 3], np.asarray(lie.quat_from_matrix(jnp.asarray(T[:, :3, :3])))], -1)
+    q = np.asarray(state.q)
+    finite = np.isfinite(terms["total"]) & np.all(np.isfinite(q), -1) & np.all(np.isfinite(wrist), -1)
+    status = np.where(
+        ~finite, 4,
+        np.where(pen > config.max_penetration, 2,
+                 np.where(dist > config.max_contact_distance, 3, np.where(~fc, 1, 0))),
+    ).astype(np.int8)
+    out = {
+        "pregrasp_qpos": np.concatenate([wrist, q_pre], -1),
+        "grasp_qpos": np.concatenate([wrist, q], -1),
+        "squeeze_qpos": np.concatenate([wrist, q_sq], -1),
+        "status": status,
+        "fc_exact": fc,
+        "epsilon_l1": eps,
+        "max_penetration": pen,
+        "max_contact_distance": dist,
+        "metric": np.asarray(terms["metric"]),
+        "contact_points": x,
+        "contact_normals": n_in,
+        "contact_idx": np.asarray(state.contact_idx),
+    }
+    for k in TERMS + ("total",):
+        out[f"energy/{k}"] = np.asarray(terms[k])
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# The whole run
+# ---------------------------------------------------------------------------------------
+
+
+class _Progress:
+    """A dependency-free progress line (stderr), with the live mean energy."""
+
+    def __init__(self, total: int, label: str, stream=sys.stderr, enabled: bool = True):
+        self.total, self.label, self.stream, self.enabled = total, label, stream, enabled
+        self.t0 = time.time()
+
+    def __call__(self, done: int, energy: float) -> None:
+        if not self.enabled:
+            return
+        frac = done / max(self.total, 1)
+        bar = "#" * int(30 * frac)
+        el = time.time() - self.t0
+        eta = el / frac - el if frac > 0 else float("nan")
+        self.stream.write(
+            f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  E={energy:9.4f}  "
+            f"{el:6.1f}s elapsed, ~{eta:5.1f}s left"
+        )
+        if done >= self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def synthesize(
+    hand_spec: Any,
+    obj: Any,
+    config: SynthesisConfig = SynthesisConfig(),
+    *,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Synthesize ``config.num`` grasps; returns per-grasp arrays and run information.
+
+    Candidates are optimized in chunks of ``config.batch_size`` (the last chunk padded, so
+    every chunk has the same compiled shape). Deterministic given ``config.seed``.
+    """
+    problem, info = build_problem(hand_spec, obj, config)
+    B = min(config.batch_size, config.num)
+    n_chunks = math.ceil(config.num / B)
+    results: list[dict[str, np.ndarray]] = []
+    curves = []
+    t_start = time.time()
+    for c in range(n_chunks):
+        state = initialize(problem, info, B, config, seed=config.seed * 100003 + c)
+        key = jax.random.key(config.seed * 100003 + c)
+        bar = _Progress(config.steps, f"chunk {c + 1}/{n_chunks}", enabled=progress)
+        state, curve = optimize(problem, state, config, key, progress=bar)
+        results.append(finalize(problem, state, config))
+        curves.append(curve)
+    out = {k: np.concatenate([r[k] for r in results])[: config.num] for k in results[0]}
+    out["energy_curve"] = np.stack(curves)
+    out["info"] = {
+        "seconds": time.time() - t_start,
+        "approach": info["approach"].tolist(),
+        "grasp_centre": info["grasp_centre"].tolist(),
+        "config": _config_dict(config),
+    }
+    out["problem"] = problem
+    return out
+
+
+def _config_dict(config: SynthesisConfig) -> dict[str, Any]:
+    d = dataclasses.asdict(config)
+    return d
