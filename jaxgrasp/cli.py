@@ -72,7 +72,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
     hand = res["problem"].hand
     grasps = io.GraspSet(
         hand=args.hand, joint_names=hand.joint_names,
-        obj_path=args.object,
+        obj_path=_object_path_for_file(args.object),
         obj_scale=args.scale, obj_pose=[0, 0, 0, 1, 0, 0, 0],
         pregrasp_qpos=res["pregrasp_qpos"], grasp_qpos=res["grasp_qpos"],
         squeeze_qpos=res["squeeze_qpos"], extras=extras,
@@ -116,6 +116,12 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         except Exception as e:  # rendering is a convenience: never lose the grasps for it
             print(f"could not render {picture}: {e}", file=sys.stderr)
     return 0
+
+
+def _object_path_for_file(spec: str) -> str:
+    """Mesh files are stored by absolute path; built-in names and primitive specs as
+    given (`jaxgrasp.geometry.load_object` and the validation scene accept both)."""
+    return os.path.abspath(spec) if os.path.isfile(spec) else spec
 
 
 def _choose_backend(choice: str) -> str | None:
@@ -202,6 +208,7 @@ def _add_list(sub: Any) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering (before mujoco loads)
     parser = argparse.ArgumentParser(
         prog="jaxgrasp",
         description="Batched dexterous grasp synthesis and validation on a CPU.",
