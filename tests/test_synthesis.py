@@ -1,0 +1,170 @@
+"""Synthesis: energy terms, gradients, batching, determinism, outputs, CLI, bad input."""
+
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+import jaxgrasp as jg
+from jaxgrasp import geometry, io
+from jaxgrasp.cli import main as cli_main
+from jaxgrasp.energy import TERMS, energy_terms, total_energy
+from jaxgrasp.synthesis import (
+    SynthesisConfig,
+    _run_block,
+    build_problem,
+    canonical_posture,
+    initialize,
+    synthesize,
+)
+
+CONFIG = SynthesisConfig(num=6, batch_size=6, steps=20, block=10, seed=3)
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    return geometry.load_object("sphere:0.035")
+
+
+@pytest.fixture(scope="module")
+def problem(sphere):
+    return build_problem("allegro", sphere, CONFIG)
+
+
+@pytest.fixture(scope="module")
+def run(sphere):
+    return synthesize("allegro", sphere, CONFIG, progress=False)
+
+
+def test_problem_has_one_contact_slot_per_finger(problem):
+    prob, info = problem
+    assert prob.contact_slots.shape[0] == 4  # Allegro: four fingers
+    assert np.all(np.asarray(prob.contact_counts) > 0)
+    np.testing.assert_allclose(np.linalg.norm(info["approach"]), 1.0)
+    q_c = canonical_posture(prob.hand)
+    assert np.all(q_c >= np.asarray(prob.hand.joint_lower))
+    assert np.all(q_c <= np.asarray(prob.hand.joint_upper))
+
+
+def test_initialization_is_reproducible_and_faces_the_object(problem):
+    prob, info = problem
+    a = initialize(prob, info, 8, CONFIG, seed=1)
+    b = initialize(prob, info, 8, CONFIG, seed=1)
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.contact_idx, b.contact_idx)
+    R = np.asarray(a.R)
+    np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+    # The approach axis points toward the object centre (within the jitter cone + margin).
+    approach_world = R @ info["approach"]
+    centre_world = np.einsum("bij,j->bi", R, info["grasp_centre"]) + np.asarray(a.t)
+    to_obj = -centre_world / np.linalg.norm(centre_world, axis=1, keepdims=True)
+    assert np.all(np.sum(approach_world * to_obj, axis=1) > 0.3)
+    # Every contact index belongs to its finger's slot.
+    slots = np.asarray(prob.contact_slots)
+    for k in range(slots.shape[0]):
+        assert np.all(np.isin(np.asarray(a.contact_idx)[:, k], slots[k]))
+
+
+def test_energy_batched_equals_loop(problem):
+    prob, info = problem
+    st = initialize(prob, info, 3, CONFIG, seed=2)
+    T = st.T_world_root()
+    batched = energy_terms(prob, T, st.q, st.contact_idx)
+    for i in range(3):
+        single = energy_terms(prob, T[i: i + 1], st.q[i: i + 1], st.contact_idx[i: i + 1])
+        for k in TERMS + ("metric",):
+            np.testing.assert_allclose(batched[k][i], single[k][0], rtol=1e-9, atol=1e-12, err_msg=k)
+
+
+def test_energy_gradient_matches_finite_differences(problem):
+    prob, info = problem
+    st = initialize(prob, info, 2, CONFIG, seed=4)
+    idx = st.contact_idx
+
+    def f(t, q):
+        T = jg.lie.make_transform(st.R, t)
+        return jnp.sum(total_energy(energy_terms(prob, T, q, idx), CONFIG.weights))
+
+    check_grads(f, (st.t, st.q), order=1, modes=("rev",), atol=1e-4, rtol=1e-3, eps=1e-6)
+    g = jax.grad(f, argnums=(0, 1))(st.t, st.q)
+    assert all(np.all(np.isfinite(x)) for x in g)
+
+
+def test_run_outputs(run):
+    n, nj = CONFIG.num, 16
+    for k in ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos"):
+        assert run[k].shape == (n, 7 + nj)
+        np.testing.assert_allclose(np.linalg.norm(run[k][:, 3:7], axis=1), 1.0, atol=1e-9)
+    assert run["status"].shape == (n,) and set(np.unique(run["status"])) <= set(range(5))
+    assert run["energy_curve"].shape == (1, CONFIG.steps)
+    # Energy goes down over the run.
+    assert run["energy_curve"][0, -1] < run["energy_curve"][0, 0]
+    # Status agrees with the reported measurements.
+    ok = run["status"] == 0
+    assert np.all(run["fc_exact"][ok])
+    assert np.all(run["max_penetration"][ok] <= CONFIG.max_penetration)
+    assert np.all(run["max_contact_distance"][ok] <= CONFIG.max_contact_distance)
+    for k in TERMS:
+        assert np.all(np.isfinite(run[f"energy/{k}"])), k
+
+
+def test_pregrasp_opens_and_squeeze_closes(run):
+    """Pre-grasp fingers move away from the object, squeeze into it (along the normals)."""
+    prob = run["problem"]
+    x = run["contact_points"]
+    n_in = run["contact_normals"]
+    idx = run["contact_idx"]
+    bodies = tuple(int(prob.cand_body[i]) for i in idx[0])
+    local = np.asarray(prob.cand_points)[idx[0]]
+    T = np.asarray(jg.lie.make_transform(
+        jg.lie.quat_to_matrix(jnp.asarray(run["grasp_qpos"][0, 3:7])), jnp.asarray(run["grasp_qpos"][0, :3])))
+
+    def contacts(q):
+        _, xw, _ = jg.fk_and_jacobians(prob.hand, q, bodies, local, T)
+        return np.asarray(xw)
+
+    x0 = contacts(run["grasp_qpos"][0, 7:])
+    np.testing.assert_allclose(x0, x[0], atol=1e-9)
+    d_pre = np.sum((contacts(run["pregrasp_qpos"][0, 7:]) - x0) * n_in[0], axis=-1)
+    d_sq = np.sum((contacts(run["squeeze_qpos"][0, 7:]) - x0) * n_in[0], axis=-1)
+    assert np.mean(d_pre) < 0 < np.mean(d_sq)
+
+
+def test_deterministic_and_no_recompile(sphere, run):
+    before = _run_block._cache_size()
+    again = synthesize("allegro", sphere, CONFIG, progress=False)
+    assert _run_block._cache_size() == before  # same hand, object, shapes: no compile
+    for k in ("grasp_qpos", "pregrasp_qpos", "status"):
+        np.testing.assert_array_equal(again[k], run[k])
+
+
+def test_cli_writes_a_grasp_file(tmp_path, capsys):
+    out = tmp_path / "g.npz"
+    rc = cli_main(["synthesize", "--hand", "allegro", "--object", "sphere:0.035", "--num", "6",
+                   "--steps", "20", "--seed", "3", "--batch-size", "6", "--out", str(out),
+                   "--validate", "none", "--keep-all", "--picture", "none", "--quiet"])
+    assert rc == 0
+    gs = io.load_grasps(str(out))
+    assert len(gs) == 6 and gs.hand == "allegro"
+    assert "energy/total" in gs.extras and "status" in gs.extras
+    assert "exact force closure" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--hand", "no_such_hand"], "unknown hand 'no_such_hand'"),
+        (["--object", "no_such_object"], "no_such_object"),
+        (["--object", "sphere:-1"], "sphere"),
+    ],
+)
+def test_cli_bad_input_is_a_clear_error(argv, message, tmp_path, capsys):
+    rc = cli_main(["synthesize", *argv, "--num", "2", "--steps", "2", "--validate", "none",
+                   "--out", str(tmp_path / "x.npz"), "--quiet"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not os.path.exists(tmp_path / "x.npz")
