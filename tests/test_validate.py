@@ -22,6 +22,7 @@ from jaxgrasp.validate import (
 CAN = "/work/shared/objects/ycb_005_tomato_soup_can.obj"
 HAVE_CAN = os.path.isfile(CAN)
 BOX = "box:0.02,0.02,0.02"
+SPHERE = "sphere:0.02"
 ID7 = np.array([0, 0, 0, 1, 0, 0, 0], np.float64)
 # Tomato can lying along the world y axis (its own axis is z).
 Q_CAN = np.array([np.cos(np.pi / 4), -np.sin(np.pi / 4), 0, 0])
@@ -207,10 +208,47 @@ def test_bad_inputs_give_clear_errors():
     with pytest.raises(HandSpecError, match="unknown hand"):
         validate_grasps(bad)
     missing = GraspSet(**{**gs.__dict__, "obj_path": np.array(["/nope/mesh.obj"])})
-    with pytest.raises(FileNotFoundError, match="mesh.obj"):
+    with pytest.raises((FileNotFoundError, ValueError), match="mesh.obj"):
         validate_grasps(missing)
     wide = GraspSet(hand="allegro", joint_names=gs.joint_names, obj_path=BOX, obj_scale=1.0,
                     obj_pose=gs.obj_pose, pregrasp_qpos=gs.pregrasp_qpos,
                     grasp_qpos=gs.grasp_qpos, squeeze_qpos=gs.squeeze_qpos)
     with pytest.raises(ValueError, match="16 joints"):
         validate_grasps(wide)
+
+
+# ------------------------------------------------------------------ C vs MJX agreement
+
+
+def agreement_set(n: int = 50) -> GraspSet:
+    """Perturbations of a good parallel-jaw grasp of a 2 cm sphere: object offsets up to
+    2.5 cm, widths and squeezes; a mix of holds and drops. (A sphere, not a box: MJX's
+    box-box collision runs 8x slower than sphere-box on a CPU, 1.8k vs 14.7k env-steps/s.)"""
+    rng = np.random.default_rng(5)
+    off = rng.uniform(-1, 1, (n, 3)) * np.array([0.014, 0.008, 0.025])
+    yaw = rng.uniform(-0.6, 0.6, n)
+    gr = rng.uniform(0.019, 0.026, n)
+    sq = gr - rng.uniform(-0.002, 0.012, n)
+    gs = jaw_grasps(np.full(n, 0.038), gr, np.clip(sq, 0.0, 0.04), spec=SPHERE)
+    gs.obj_pose[:, :3] = np.array([0, 0, 0.07]) + off
+    gs.obj_pose[:, 3:] = np.c_[np.cos(yaw / 2), np.zeros(n), np.zeros(n), np.sin(yaw / 2)]
+    return gs
+
+
+@pytest.mark.slow
+def test_mujoco_and_mjx_agree_on_50_grasps():
+    gs = agreement_set(50)
+    c = validate_grasps(gs, backend="mujoco", workers=2)
+    x = validate_grasps(gs, backend="mjx", batch_size=50)
+    sc, sx = c.extras["valid/success"], x.extras["valid/success"]
+    assert 0.2 < sc.mean() < 0.8, sc.mean()  # a mixed set
+    agree = float(np.mean(sc == sx))
+    # Disagreements are grasps on the threshold: the object moves by ~5 cm or turns
+    # by ~15 degrees in one backend and just under in the other (float32 MJX vs float64
+    # C, no noslip in MJX, MJX's own box-box contact points).
+    dis = np.flatnonzero(sc != sx)
+    near = [float(np.nanmax(np.abs(c.extras["valid/displacement"][i] - 0.05))) for i in dis]
+    assert agree >= 0.95, (agree, dis, near)
+    assert x.meta["validation"]["mjx"]["compile_s"] > 0
+    np.testing.assert_array_equal(c.extras["valid/status"] == "pregrasp_penetration",
+                                  x.extras["valid/status"] == "pregrasp_penetration")

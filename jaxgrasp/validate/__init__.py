@@ -35,6 +35,9 @@ Deviations from DexGraspBench (measured in experiments/bench_validation.py and t
   MJX cannot collide with the object (cylinder -> capsule, ellipsoid -> box; a cylinder
   object -> its 24-gon prism hull), listed in ``meta["validation"]["substitutions"]``.
 - A test stops at the first check that exceeds a threshold (the verdict cannot change).
+- Mesh objects collide through their convex hull by default (``convex_method="hull"``);
+  ``"coacd"`` gives DexGraspBench's convex decomposition when the optional package is
+  installed (it was not on the development machine).
 """
 
 from __future__ import annotations
@@ -94,6 +97,7 @@ def validate_grasps(
     progress: bool | Callable[[int, int], None] | None = None,
     protocol: Protocol = PROTOCOL,
     mjx_options: dict | None = None,
+    convex_method: str = "hull",
 ) -> Any:
     """Validate every grasp of a `GraspSet` in physics; return a copy with labels.
 
@@ -111,6 +115,7 @@ def validate_grasps(
         progress: ``True`` for a text bar on stderr, or ``fn(done, total)``.
         protocol: protocol constants.
         mjx_options: MJX solver settings (see `jaxgrasp.validate._mjx.MJX_DEFAULTS`).
+        convex_method: mesh collision pieces, ``"hull"`` or ``"coacd"`` (`build_scene`).
 
     Returns:
         A new `GraspSet` with ``valid/*`` extras and ``meta["validation"]``.
@@ -145,7 +150,7 @@ def validate_grasps(
         scene = build_scene(
             gs.hand, path, scale, for_mjx=(backend == "mjx"),
             noslip_iterations=2 if noslip_iterations is None else noslip_iterations,
-            protocol=protocol)
+            protocol=protocol, convex_method=convex_method)
         if tuple(gs.joint_names) != scene.joint_names and len(gs.joint_names) != scene.n_joints:
             raise ValueError(
                 f"the grasp file has {len(gs.joint_names)} joints {gs.joint_names}, hand "
@@ -175,7 +180,7 @@ def validate_grasps(
         backend=backend, protocol=protocol.asdict(), directions=list(DIRECTION_NAMES),
         noslip_iterations=(0 if backend == "mjx" else
                            (2 if noslip_iterations is None else noslip_iterations)),
-        share_closing=share_closing, substitutions=subs, seconds=elapsed,
+        share_closing=share_closing, substitutions=subs, convex_method=convex_method, seconds=elapsed,
         grasps_per_second=N / max(elapsed, 1e-9), success_rate=float(out["success"].mean())
         if N else 0.0, **({"mjx": {**timings}} if timings else {}),
     )
@@ -227,7 +232,7 @@ def summarize(gs: Any) -> dict[str, Any]:
 
 def trace_grasp(gs: Any, i: int = 0, *, every: int = 10, noslip_iterations: int = 2,
                 render: Callable[[Any], Any] | None = None,
-                protocol: Protocol = PROTOCOL) -> dict[str, Any]:
+                protocol: Protocol = PROTOCOL, convex_method: str = "hull") -> dict[str, Any]:
     """Run grasp ``i`` of ``gs`` through the six tests on C MuJoCo, recording the object.
 
     Returns ``t`` (K,), ``obj_pos`` (6, K, 3) object displacement from its initial
@@ -237,7 +242,8 @@ def trace_grasp(gs: Any, i: int = 0, *, every: int = 10, noslip_iterations: int 
     from ._mujoco import trace_grasp as _trace
 
     scene = build_scene(gs.hand, str(gs.obj_path[i]), float(gs.obj_scale[i]),
-                        noslip_iterations=noslip_iterations, protocol=protocol)
+                        noslip_iterations=noslip_iterations, protocol=protocol,
+                        convex_method=convex_method)
     sl = slice(i, i + 1)
     plan = make_plan(scene, gs.pregrasp_qpos[sl], gs.grasp_qpos[sl], gs.squeeze_qpos[sl],
                      gs.obj_pose[sl])

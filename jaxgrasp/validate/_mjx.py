@@ -49,7 +49,8 @@ def _mjx():
 
 def _build(scene: Scene, B: int, options: dict):
     """The jitted chunk program for ``scene`` and chunk size ``B`` (cached)."""
-    key = (scene.hand, scene.obj, scene.obj_scale, scene.protocol, B,
+    key = (scene.hand, scene.obj, scene.obj_scale, scene.info.get("convex_method"),
+           scene.protocol, B,
            tuple(sorted(options.items())))
     if key in _CACHE:
         return _CACHE[key]

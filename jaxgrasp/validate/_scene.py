@@ -23,12 +23,10 @@ MJX cannot collide with the object are substituted (see `_MJX_SUBSTITUTE`).
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _objects
 from ._protocol import PROTOCOL, Protocol
 
 __all__ = ["Scene", "build_scene"]
@@ -121,6 +119,7 @@ def build_scene(
     for_mjx: bool = False,
     noslip_iterations: int = 2,
     protocol: Protocol = PROTOCOL,
+    convex_method: str = "hull",
 ) -> Scene:
     """Build the validation scene for one hand and one object.
 
@@ -132,6 +131,10 @@ def build_scene(
         for_mjx: explicit hand-object contact pairs only, MJX geom substitutions.
         noslip_iterations: MuJoCo C noslip solver iterations (DexGraspBench: 2).
         protocol: protocol constants (timestep is taken from it).
+        convex_method: how a mesh object becomes convex collision pieces
+            (`jaxgrasp.geometry.convex_pieces`): ``"hull"`` (one piece, how MuJoCo
+            collides a single mesh geom anyway) or ``"coacd"`` (approximate convex
+            decomposition, as DexGraspBench; needs the optional ``coacd`` package).
 
     Returns:
         A `Scene` (compiled model + indices).
@@ -143,7 +146,10 @@ def build_scene(
     from ..hand import HandSpecError, resolve_hand_spec
 
     path = resolve_hand_spec(hand)
-    shape = _objects.object_shape(obj, obj_scale)
+    from ..geometry import convex_pieces, load_object
+
+    # A small SDF grid: physics needs only the mesh and its convex pieces.
+    shape = load_object(obj, scale=obj_scale, sdf_resolution=16, num_surface_points=16)
     try:
         hand_spec = mujoco.MjSpec.from_file(path)
     except ValueError as e:
@@ -191,7 +197,10 @@ def build_scene(
     body.add_freejoint(name="object")
     obj_geom_names: list[str] = []
     gt = mujoco.mjtGeom
-    obj_kind, obj_params, pieces = shape.kind, shape.params, list(shape.pieces)
+    obj_kind = shape.kind
+    obj_params = tuple(float(x) for x in np.asarray(shape.params).ravel())
+    pieces = (list(convex_pieces(shape, method=convex_method)) if obj_kind == "mesh" else [])
+    T_shape = np.asarray(shape.pose, np.float64)  # primitives: geom pose in the object frame
 
     hand_geoms = [g for g in spec.geoms if g.name.startswith(HAND_PREFIX)]
     hand_coll = [g for g in hand_geoms if _is_collision_geom(g)]
@@ -205,7 +214,8 @@ def build_scene(
             # MJX collides cylinders with spheres and capsules only: use the prism hull.
             r, hh = obj_params
             substitutions.append(f"object cylinder -> 24-gon prism mesh (r={r:g}, hh={hh:g})")
-            obj_kind, pieces = "mesh", [(_cylinder_mesh(r, hh), None)]
+            V = _cylinder_mesh(r, hh) @ T_shape[:3, :3].T + T_shape[:3, 3]
+            obj_kind, pieces = "mesh", [(V, None)]
             obj_type = gt.mjGEOM_MESH
         for g in hand_coll:
             if _mjx_supported(g.type, obj_type):
@@ -233,7 +243,10 @@ def build_scene(
         size = list(obj_params) + [0.0] * (3 - len(obj_params))
         t = {"sphere": gt.mjGEOM_SPHERE, "box": gt.mjGEOM_BOX,
              "cylinder": gt.mjGEOM_CYLINDER, "capsule": gt.mjGEOM_CAPSULE}[obj_kind]
-        body.add_geom(name="object/0", type=t, size=size)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, T_shape[:3, :3].ravel())
+        body.add_geom(name="object/0", type=t, size=size, pos=T_shape[:3, 3].tolist(),
+                      quat=quat.tolist())
         obj_geom_names.append("object/0")
 
     obj_geoms_spec = [g for g in spec.geoms if g.name in obj_geom_names]
@@ -269,7 +282,8 @@ def build_scene(
         raise ValueError(f"could not compile the validation scene for {hand!r} + {obj!r}: {e}") from None
     return _index(model, spec, hand=str(hand), obj=str(obj), obj_scale=float(obj_scale),
                   hand_coll=[g.name for g in hand_coll], obj_geom_names=obj_geom_names,
-                  substitutions=tuple(substitutions), for_mjx=for_mjx, protocol=protocol)
+                  substitutions=tuple(substitutions), for_mjx=for_mjx, protocol=protocol,
+                  convex_method=convex_method)
 
 
 # Geom types MJX cannot collide with meshes / boxes, and the general substitute:
@@ -280,7 +294,7 @@ _MJX_SUBSTITUTE = {5: 3, 4: 6}  # mjGEOM_CYLINDER -> CAPSULE, mjGEOM_ELLIPSOID -
 
 
 def _index(model, spec, *, hand, obj, obj_scale, hand_coll, obj_geom_names,
-           substitutions, for_mjx, protocol) -> Scene:
+           substitutions, for_mjx, protocol, convex_method) -> Scene:
     mujoco = _mj()
     obj_t = mujoco.mjtObj
     # Object mass: 0.1 kg whatever its size, inertia scaled with it (shape kept).
@@ -314,7 +328,7 @@ def _index(model, spec, *, hand, obj, obj_scale, hand_coll, obj_geom_names,
         obj_geoms=np.array([gid(n) for n in obj_geom_names], np.int64),
         hand_bodies=np.array(hand_bodies, np.int64), protocol=protocol,
         substitutions=substitutions, for_mjx=for_mjx,
-        info=dict(hand_path=os.fspath(spec.modelfiledir or "")),
+        info=dict(convex_method=convex_method),
     )
 
 
