@@ -34,7 +34,7 @@ def _add_synthesize(sub: Any) -> None:
                    help="built-in object name, primitive ('sphere:0.035', 'box:0.03,0.04,0.05', "
                         "'cylinder:0.03,0.06'), or a mesh file (OBJ/STL/PLY/GLB)")
     p.add_argument("--scale", type=float, default=1.0, help="object scale (e.g. 0.001 for mm meshes)")
-    p.add_argument("--num", type=int, default=128, help="number of candidates to optimize")
+    p.add_argument("--num", type=int, default=96, help="number of candidates to optimize")
     p.add_argument("--seed", type=int, default=0, help="random seed (runs are deterministic)")
     p.add_argument("--steps", type=int, default=None, help="optimizer steps (default: config)")
     p.add_argument("--batch-size", type=int, default=None,

@@ -95,7 +95,7 @@ class SynthesisConfig:
     metric_options: tuple[tuple[str, Any], ...] = (
         ("n_stages", 6), ("steps_per_stage", 2), ("n_final", 4))
     pregrasp_distance: float = 0.015
-    squeeze_force: float = 1.0
+    squeeze_force: float = 3.0  # N per contact (1 N and 8 N held fewer grasps in physics)
     # Acceptance thresholds for the summary and the "ok" status.
     max_penetration: float = 1e-3
     max_contact_distance: float = 2e-3
