@@ -1,0 +1,53 @@
+"""Pictures: PNG writer, tiling, and a real offscreen render of a grasp scene."""
+
+import os
+import struct
+import zlib
+
+import numpy as np
+import pytest
+
+from jaxgrasp import io
+from jaxgrasp.viz import grid, render_grasps, write_png
+
+
+def _read_png(path):
+    with open(path, "rb") as f:
+        data = f.read()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    w, h = struct.unpack(">II", data[16:24])
+    idat = data[data.index(b"IDAT") + 4: data.index(b"IEND") - 8]
+    raw = zlib.decompress(idat)
+    rows = np.frombuffer(raw, np.uint8).reshape(h, 1 + 3 * w)
+    assert np.all(rows[:, 0] == 0)  # filter type "none"
+    return rows[:, 1:].reshape(h, w, 3)
+
+
+def test_png_round_trip_and_grid(tmp_path):
+    a = np.random.default_rng(0).integers(0, 255, (5, 7, 3), dtype=np.uint8)
+    g = grid([a, a, a], cols=2, pad=1)
+    assert g.shape == (2 * 5 + 3, 2 * 7 + 3, 3)
+    path = str(tmp_path / "x.png")
+    write_png(path, g)
+    np.testing.assert_array_equal(_read_png(path), g)
+    with pytest.raises(ValueError):
+        write_png(path, np.zeros((3, 3)))
+
+
+@pytest.mark.slow
+def test_render_a_grasp(tmp_path):
+    q = np.zeros((1, 9))
+    q[0, 3] = 1.0  # identity wrist; both jaws at 0
+    gs = io.GraspSet(hand="parallel_jaw", joint_names=("left_slide", "right_slide"),
+                     obj_path="box:0.02,0.02,0.02", obj_scale=1.0,
+                     obj_pose=np.array([0, 0, 0.06, 1, 0, 0, 0.0]),
+                     pregrasp_qpos=q, grasp_qpos=q, squeeze_qpos=q)
+    path = str(tmp_path / "g.png")
+    try:
+        render_grasps(gs, path, num=1, size=64)
+    except Exception as e:  # no GL at all on this machine: say so, don't hide it
+        if "gl" in str(e).lower() or "egl" in str(e).lower():
+            pytest.skip(f"no offscreen OpenGL here ({e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')}")
+        raise
+    img = _read_png(path)
+    assert img.shape[0] >= 64 and img.std() > 1.0  # not a blank frame
