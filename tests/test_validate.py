@@ -32,16 +32,24 @@ ALLEGRO_CLOSED = np.r_[[0, 1.6, 1.7, 1.6] * 3, 1.39, 1.16, 1.64, 1.7]
 
 def jaw_grasps(pre, gr, sq, *, wrist=(0, 0, 0), obj=(0, 0, 0.07), spec=BOX) -> GraspSet:
     """Parallel-jaw grasps: pad centres sit at z = 0.07 in the gripper frame."""
-    rows = np.broadcast_arrays(*(np.atleast_1d(np.asarray(x, np.float64)) for x in (pre, gr, sq)))
+    rows = np.broadcast_arrays(
+        *(np.atleast_1d(np.asarray(x, np.float64)) for x in (pre, gr, sq))
+    )
     wrist = np.atleast_2d(np.asarray(wrist, np.float64))
     n = len(rows[0])
     wrist = np.broadcast_to(wrist, (n, 3))
     w = np.c_[wrist, np.tile([1.0, 0, 0, 0], (n, 1))]
     q = [np.c_[w, r, r] for r in rows]
-    return GraspSet(hand="parallel_jaw", joint_names=("left_slide", "right_slide"),
-                    obj_path=spec, obj_scale=1.0,
-                    obj_pose=np.r_[np.asarray(obj, np.float64), 1, 0, 0, 0],
-                    pregrasp_qpos=q[0], grasp_qpos=q[1], squeeze_qpos=q[2])
+    return GraspSet(
+        hand="parallel_jaw",
+        joint_names=("left_slide", "right_slide"),
+        obj_path=spec,
+        obj_scale=1.0,
+        obj_pose=np.r_[np.asarray(obj, np.float64), 1, 0, 0, 0],
+        pregrasp_qpos=q[0],
+        grasp_qpos=q[1],
+        squeeze_qpos=q[2],
+    )
 
 
 # ----------------------------------------------------------------------------- scene
@@ -83,7 +91,9 @@ def test_mjx_scene_has_only_hand_object_pairs():
 def test_mjx_substitutes_geoms_it_cannot_collide():
     # Shadow: cylinder phalanges vs a mesh object -> capsules; a cylinder object vs the
     # Allegro's boxes -> its prism hull.
-    s = build_scene("menagerie:shadow_hand/right_hand", "box:0.03,0.03,0.03", for_mjx=True)
+    s = build_scene(
+        "menagerie:shadow_hand/right_hand", "box:0.03,0.03,0.03", for_mjx=True
+    )
     assert any("CYLINDER -> mjGEOM_CAPSULE" in x for x in s.substitutions)
     s = build_scene("allegro", "cylinder:0.03,0.05", for_mjx=True)
     assert any("prism" in x for x in s.substitutions)
@@ -97,7 +107,9 @@ def test_mjx_substitutes_geoms_it_cannot_collide():
 
 def test_joint_targets_to_ctrl_uses_each_actuators_force_law():
     s = build_scene("parallel_jaw", BOX)
-    np.testing.assert_allclose(joint_targets_to_ctrl(s, np.array([[0.01, 0.01]])), [[0.01, 0.01]])
+    np.testing.assert_allclose(
+        joint_targets_to_ctrl(s, np.array([[0.01, 0.01]])), [[0.01, 0.01]]
+    )
     # Robotiq 2F-85: one 0..255 actuator on a tendon, gain 0.3137 vs bias -100 * length.
     s = build_scene("menagerie:robotiq_2f85/2f85", BOX)
     m = s.model
@@ -110,7 +122,9 @@ def test_joint_targets_to_ctrl_uses_each_actuators_force_law():
     d.qpos[s.hand_qadr] = q[0]
     d.ctrl[:] = ctrl[0]
     mujoco.mj_forward(m, d)
-    assert abs(d.actuator_force[0]) < 1e-6  # the force law balances at the target length
+    assert (
+        abs(d.actuator_force[0]) < 1e-6
+    )  # the force law balances at the target length
     assert ctrl[0, 0] > 0.4 * 100  # a naive ctrl = angle would barely close the gripper
 
 
@@ -121,18 +135,27 @@ def test_caged_box_passes_and_open_or_far_grasps_fail():
     gs = GraspSet(**{**jaw_grasps(0.035, 0.02, 0.01).__dict__})
     far = jaw_grasps(0.035, 0.02, 0.01, wrist=(0, 0, -0.5))
     loose = jaw_grasps(0.035, 0.03, 0.03)
-    both = GraspSet(hand=gs.hand, joint_names=gs.joint_names, obj_path=BOX, obj_scale=1.0,
-                    obj_pose=np.r_[0, 0, 0.07, 1, 0, 0, 0],
-                    pregrasp_qpos=np.r_[gs.pregrasp_qpos, far.pregrasp_qpos, loose.pregrasp_qpos],
-                    grasp_qpos=np.r_[gs.grasp_qpos, far.grasp_qpos, loose.grasp_qpos],
-                    squeeze_qpos=np.r_[gs.squeeze_qpos, far.squeeze_qpos, loose.squeeze_qpos])
+    both = GraspSet(
+        hand=gs.hand,
+        joint_names=gs.joint_names,
+        obj_path=BOX,
+        obj_scale=1.0,
+        obj_pose=np.r_[0, 0, 0.07, 1, 0, 0, 0],
+        pregrasp_qpos=np.r_[gs.pregrasp_qpos, far.pregrasp_qpos, loose.pregrasp_qpos],
+        grasp_qpos=np.r_[gs.grasp_qpos, far.grasp_qpos, loose.grasp_qpos],
+        squeeze_qpos=np.r_[gs.squeeze_qpos, far.squeeze_qpos, loose.squeeze_qpos],
+    )
     v = validate_grasps(both, workers=2)
     e = v.extras
     assert e["valid/success"].tolist() == [True, False, False]
-    assert e["valid/displacement"].shape == (3, 6) and e["valid/rotation_deg"].shape == (3, 6)
+    assert e["valid/displacement"].shape == (3, 6) and e[
+        "valid/rotation_deg"
+    ].shape == (3, 6)
     assert np.all(e["valid/displacement"][0] < 0.01)
     assert e["valid/contact_links"][0] == 2 and e["valid/contact_links"][1] == 0
-    assert np.all(e["valid/displacement"][1] >= PROTOCOL.max_displacement)  # nothing holds it
+    assert np.all(
+        e["valid/displacement"][1] >= PROTOCOL.max_displacement
+    )  # nothing holds it
     assert e["valid/status"].tolist() == ["ok", "moved", "moved"]
     assert v.meta["validation"]["backend"] == "mujoco"
 
@@ -153,14 +176,20 @@ def test_allegro_power_grasp_passes_and_a_single_finger_fails():
     good = grasps_by_closing("allegro", CAN, pose, ID7, ALLEGRO_OPEN, ALLEGRO_CLOSED)
     closed_ff = ALLEGRO_OPEN.copy()
     closed_ff[:4] = ALLEGRO_CLOSED[:4]  # only the index finger closes
-    one = grasps_by_closing("allegro", CAN, np.r_[0.0, 0.03, 0.06, Q_CAN], ID7,
-                            ALLEGRO_OPEN, closed_ff)
+    one = grasps_by_closing(
+        "allegro", CAN, np.r_[0.0, 0.03, 0.06, Q_CAN], ID7, ALLEGRO_OPEN, closed_ff
+    )
     assert one.extras == {}
-    gs = GraspSet(hand="allegro", joint_names=good.joint_names, obj_path=CAN, obj_scale=1.0,
-                  obj_pose=np.r_[good.obj_pose, one.obj_pose],
-                  pregrasp_qpos=np.r_[good.pregrasp_qpos, one.pregrasp_qpos],
-                  grasp_qpos=np.r_[good.grasp_qpos, one.grasp_qpos],
-                  squeeze_qpos=np.r_[good.squeeze_qpos, one.squeeze_qpos])
+    gs = GraspSet(
+        hand="allegro",
+        joint_names=good.joint_names,
+        obj_path=CAN,
+        obj_scale=1.0,
+        obj_pose=np.r_[good.obj_pose, one.obj_pose],
+        pregrasp_qpos=np.r_[good.pregrasp_qpos, one.pregrasp_qpos],
+        grasp_qpos=np.r_[good.grasp_qpos, one.grasp_qpos],
+        squeeze_qpos=np.r_[good.squeeze_qpos, one.squeeze_qpos],
+    )
     v = validate_grasps(gs, workers=2)
     e = v.extras
     assert e["valid/success"].tolist() == [True, False], e["valid/displacement"]
@@ -187,12 +216,16 @@ def test_shared_closing_phase_is_bit_identical_to_rerunning_it():
 def test_progress_labels_roundtrip_and_summary(tmp_path):
     gs = jaw_grasps([0.035] * 3, [0.02, 0.02, 0.03], [0.01, 0.012, 0.03])
     seen = []
-    v = validate_grasps(gs, workers=2, progress=lambda done, total: seen.append((done, total)))
+    v = validate_grasps(
+        gs, workers=2, progress=lambda done, total: seen.append((done, total))
+    )
     assert seen[-1] == (3, 3) and [d for d, _ in seen] == [1, 2, 3]
     path = str(tmp_path / "g.npz")
     save_grasps(path, v)
     back = load_grasps(path)
-    np.testing.assert_array_equal(back.extras["valid/success"], v.extras["valid/success"])
+    np.testing.assert_array_equal(
+        back.extras["valid/success"], v.extras["valid/success"]
+    )
     assert back.meta["validation"]["protocol"]["max_displacement"] == 0.05
     s = summarize(v)
     assert s["n"] == 3 and s["n_success"] == 2 and "penetration_max_mm" in s
@@ -202,17 +235,31 @@ def test_bad_inputs_give_clear_errors():
     gs = jaw_grasps(0.035, 0.02, 0.01)
     with pytest.raises(ValueError, match="backend"):
         validate_grasps(gs, backend="bullet")
-    bad = GraspSet(hand="no_such_hand", joint_names=gs.joint_names, obj_path=BOX,
-                   obj_scale=1.0, obj_pose=gs.obj_pose, pregrasp_qpos=gs.pregrasp_qpos,
-                   grasp_qpos=gs.grasp_qpos, squeeze_qpos=gs.squeeze_qpos)
+    bad = GraspSet(
+        hand="no_such_hand",
+        joint_names=gs.joint_names,
+        obj_path=BOX,
+        obj_scale=1.0,
+        obj_pose=gs.obj_pose,
+        pregrasp_qpos=gs.pregrasp_qpos,
+        grasp_qpos=gs.grasp_qpos,
+        squeeze_qpos=gs.squeeze_qpos,
+    )
     with pytest.raises(HandSpecError, match="unknown hand"):
         validate_grasps(bad)
     missing = GraspSet(**{**gs.__dict__, "obj_path": np.array(["/nope/mesh.obj"])})
     with pytest.raises((FileNotFoundError, ValueError), match="mesh.obj"):
         validate_grasps(missing)
-    wide = GraspSet(hand="allegro", joint_names=gs.joint_names, obj_path=BOX, obj_scale=1.0,
-                    obj_pose=gs.obj_pose, pregrasp_qpos=gs.pregrasp_qpos,
-                    grasp_qpos=gs.grasp_qpos, squeeze_qpos=gs.squeeze_qpos)
+    wide = GraspSet(
+        hand="allegro",
+        joint_names=gs.joint_names,
+        obj_path=BOX,
+        obj_scale=1.0,
+        obj_pose=gs.obj_pose,
+        pregrasp_qpos=gs.pregrasp_qpos,
+        grasp_qpos=gs.grasp_qpos,
+        squeeze_qpos=gs.squeeze_qpos,
+    )
     with pytest.raises(ValueError, match="16 joints"):
         validate_grasps(wide)
 
@@ -231,7 +278,9 @@ def agreement_set(n: int = 50) -> GraspSet:
     sq = gr - rng.uniform(-0.002, 0.012, n)
     gs = jaw_grasps(np.full(n, 0.038), gr, np.clip(sq, 0.0, 0.04), spec=SPHERE)
     gs.obj_pose[:, :3] = np.array([0, 0, 0.07]) + off
-    gs.obj_pose[:, 3:] = np.c_[np.cos(yaw / 2), np.zeros(n), np.zeros(n), np.sin(yaw / 2)]
+    gs.obj_pose[:, 3:] = np.c_[
+        np.cos(yaw / 2), np.zeros(n), np.zeros(n), np.sin(yaw / 2)
+    ]
     return gs
 
 
@@ -239,16 +288,21 @@ def agreement_set(n: int = 50) -> GraspSet:
 def test_mujoco_and_mjx_agree_on_50_grasps():
     gs = agreement_set(50)
     c = validate_grasps(gs, backend="mujoco", workers=2)
-    x = validate_grasps(gs, backend="mjx", batch_size=50)
+    x = validate_grasps(gs, backend="mjx", batch_size=10)
     sc, sx = c.extras["valid/success"], x.extras["valid/success"]
     assert 0.2 < sc.mean() < 0.8, sc.mean()  # a mixed set
     agree = float(np.mean(sc == sx))
-    # Disagreements are grasps on the threshold: the object moves by ~5 cm or turns
-    # by ~15 degrees in one backend and just under in the other (float32 MJX vs float64
-    # C, no noslip in MJX, MJX's own box-box contact points).
+    # Measured: 50/50 equal with MJX_DEFAULTS (Newton 30 / line search 20); 31/50 with
+    # 4 / 4, where MJX's unconverged solver lets squeezed grasps slip. Disagreements
+    # that remain would be grasps on a threshold (moved ~5 cm or turned ~15 degrees in
+    # one backend, just under in the other: float32 MJX, no noslip in MJX).
     dis = np.flatnonzero(sc != sx)
-    near = [float(np.nanmax(np.abs(c.extras["valid/displacement"][i] - 0.05))) for i in dis]
+    near = [
+        float(np.nanmax(np.abs(c.extras["valid/displacement"][i] - 0.05))) for i in dis
+    ]
     assert agree >= 0.95, (agree, dis, near)
     assert x.meta["validation"]["mjx"]["compile_s"] > 0
-    np.testing.assert_array_equal(c.extras["valid/status"] == "pregrasp_penetration",
-                                  x.extras["valid/status"] == "pregrasp_penetration")
+    np.testing.assert_array_equal(
+        c.extras["valid/status"] == "pregrasp_penetration",
+        x.extras["valid/status"] == "pregrasp_penetration",
+    )

@@ -44,18 +44,35 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from ._protocol import DIRECTION_NAMES, DIRECTIONS, PROTOCOL, Protocol, make_plan
 from ._closing import grasps_by_closing
-from ._protocol import joint_targets_to_ctrl
+from ._protocol import (
+    DIRECTION_NAMES,
+    DIRECTIONS,
+    PROTOCOL,
+    Protocol,
+    joint_targets_to_ctrl,
+    make_plan,
+)
 from ._scene import Scene, build_scene
 
-__all__ = ["validate_grasps", "build_scene", "Scene", "Protocol", "PROTOCOL",
-           "DIRECTIONS", "DIRECTION_NAMES", "summarize", "grasps_by_closing",
-           "joint_targets_to_ctrl", "trace_grasp"]
+__all__ = [
+    "validate_grasps",
+    "build_scene",
+    "Scene",
+    "Protocol",
+    "PROTOCOL",
+    "DIRECTIONS",
+    "DIRECTION_NAMES",
+    "summarize",
+    "grasps_by_closing",
+    "joint_targets_to_ctrl",
+    "trace_grasp",
+]
 
 BACKENDS = ("mujoco", "mjx")
 
@@ -73,8 +90,9 @@ class _Progress:
         w = 30
         f = done / max(total, 1)
         rate = done / max(time.perf_counter() - self.t0, 1e-9)
-        sys.stderr.write(f"\rvalidate [{'#' * int(w * f):<{w}}] {done}/{total} "
-                         f"({rate:.1f} grasps/s)")
+        sys.stderr.write(
+            f"\rvalidate [{'#' * int(w * f):<{w}}] {done}/{total} ({rate:.1f} grasps/s)"
+        )
         if done >= total:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -93,7 +111,7 @@ def validate_grasps(
     noslip_iterations: int | None = None,
     share_closing: bool = True,
     stop_at_first_failure: bool = False,
-    batch_size: int = 256,
+    batch_size: int = 16,
     progress: bool | Callable[[int, int], None] | None = None,
     protocol: Protocol = PROTOCOL,
     mjx_options: dict | None = None,
@@ -127,15 +145,21 @@ def validate_grasps(
     from ..io import GraspSet
 
     if backend not in BACKENDS:
-        raise ValueError(f"unknown validation backend {backend!r}; use one of {BACKENDS}")
+        raise ValueError(
+            f"unknown validation backend {backend!r}; use one of {BACKENDS}"
+        )
     if not isinstance(gs, GraspSet):
         raise TypeError(f"validate_grasps takes a GraspSet, got {type(gs).__name__}")
     N = len(gs)
     out = dict(
-        success=np.zeros(N, bool), displacement=np.full((N, 6), np.nan),
-        rotation_deg=np.full((N, 6), np.nan), direction_pass=np.zeros((N, 6), bool),
-        pregrasp_penetration=np.zeros(N), penetration_depth=np.zeros(N),
-        contact_links=np.zeros(N, np.int64), diverged=np.zeros(N, bool),
+        success=np.zeros(N, bool),
+        displacement=np.full((N, 6), np.nan),
+        rotation_deg=np.full((N, 6), np.nan),
+        direction_pass=np.zeros((N, 6), bool),
+        pregrasp_penetration=np.zeros(N),
+        penetration_depth=np.zeros(N),
+        contact_links=np.zeros(N, np.int64),
+        diverged=np.zeros(N, bool),
         status=np.full(N, "", dtype="<U24"),
     )
     prog = _Progress(progress, N)
@@ -148,27 +172,53 @@ def validate_grasps(
     for (path, scale), idx_list in groups.items():
         idx = np.asarray(idx_list)
         scene = build_scene(
-            gs.hand, path, scale, for_mjx=(backend == "mjx"),
+            gs.hand,
+            path,
+            scale,
+            for_mjx=(backend == "mjx"),
             noslip_iterations=2 if noslip_iterations is None else noslip_iterations,
-            protocol=protocol, convex_method=convex_method)
-        if tuple(gs.joint_names) != scene.joint_names and len(gs.joint_names) != scene.n_joints:
+            protocol=protocol,
+            convex_method=convex_method,
+        )
+        if (
+            tuple(gs.joint_names) != scene.joint_names
+            and len(gs.joint_names) != scene.n_joints
+        ):
             raise ValueError(
                 f"the grasp file has {len(gs.joint_names)} joints {gs.joint_names}, hand "
-                f"{gs.hand!r} has {scene.n_joints} joints: {scene.joint_names}")
+                f"{gs.hand!r} has {scene.n_joints} joints: {scene.joint_names}"
+            )
         subs.extend(s for s in scene.substitutions if s not in subs)
-        plan = make_plan(scene, gs.pregrasp_qpos[idx], gs.grasp_qpos[idx],
-                         gs.squeeze_qpos[idx], gs.obj_pose[idx])
+        plan = make_plan(
+            scene,
+            gs.pregrasp_qpos[idx],
+            gs.grasp_qpos[idx],
+            gs.squeeze_qpos[idx],
+            gs.obj_pose[idx],
+        )
         if backend == "mujoco":
             from ._mujoco import run_mujoco
 
-            res = run_mujoco(scene, plan, workers=workers, share_closing=share_closing,
-                             stop_at_first_failure=stop_at_first_failure, progress=prog)
+            res = run_mujoco(
+                scene,
+                plan,
+                workers=workers,
+                share_closing=share_closing,
+                stop_at_first_failure=stop_at_first_failure,
+                progress=prog,
+            )
             labels = _stack(res)
         else:
             from ._mjx import run_mjx
 
-            labels = run_mjx(scene, plan, batch_size=batch_size, progress=prog,
-                             options=mjx_options, timings=timings)
+            labels = run_mjx(
+                scene,
+                plan,
+                batch_size=batch_size,
+                progress=prog,
+                options=mjx_options,
+                timings=timings,
+            )
         _verdict(labels, protocol)
         for k, v in labels.items():
             out[k][idx] = v
@@ -177,17 +227,34 @@ def validate_grasps(
     extras.update({f"valid/{k}": v for k, v in out.items()})
     meta = dict(gs.meta)
     meta["validation"] = dict(
-        backend=backend, protocol=protocol.asdict(), directions=list(DIRECTION_NAMES),
-        noslip_iterations=(0 if backend == "mjx" else
-                           (2 if noslip_iterations is None else noslip_iterations)),
-        share_closing=share_closing, substitutions=subs, convex_method=convex_method, seconds=elapsed,
-        grasps_per_second=N / max(elapsed, 1e-9), success_rate=float(out["success"].mean())
-        if N else 0.0, **({"mjx": {**timings}} if timings else {}),
+        backend=backend,
+        protocol=protocol.asdict(),
+        directions=list(DIRECTION_NAMES),
+        noslip_iterations=(
+            0
+            if backend == "mjx"
+            else (2 if noslip_iterations is None else noslip_iterations)
+        ),
+        share_closing=share_closing,
+        substitutions=subs,
+        convex_method=convex_method,
+        seconds=elapsed,
+        grasps_per_second=N / max(elapsed, 1e-9),
+        success_rate=float(out["success"].mean()) if N else 0.0,
+        **({"mjx": {**timings}} if timings else {}),
     )
-    return GraspSet(hand=gs.hand, joint_names=gs.joint_names, obj_path=gs.obj_path,
-                    obj_scale=gs.obj_scale, obj_pose=gs.obj_pose,
-                    pregrasp_qpos=gs.pregrasp_qpos, grasp_qpos=gs.grasp_qpos,
-                    squeeze_qpos=gs.squeeze_qpos, extras=extras, meta=meta)
+    return GraspSet(
+        hand=gs.hand,
+        joint_names=gs.joint_names,
+        obj_path=gs.obj_path,
+        obj_scale=gs.obj_scale,
+        obj_pose=gs.obj_pose,
+        pregrasp_qpos=gs.pregrasp_qpos,
+        grasp_qpos=gs.grasp_qpos,
+        squeeze_qpos=gs.squeeze_qpos,
+        extras=extras,
+        meta=meta,
+    )
 
 
 def _stack(res: list[dict]) -> dict[str, np.ndarray]:
@@ -205,7 +272,8 @@ def _stack(res: list[dict]) -> dict[str, np.ndarray]:
 def _verdict(labels: dict[str, np.ndarray], p: Protocol) -> None:
     with np.errstate(invalid="ignore"):
         ok = (labels["displacement"] < p.max_displacement) & (
-            labels["rotation_deg"] < p.max_rotation_deg)
+            labels["rotation_deg"] < p.max_rotation_deg
+        )
     ok &= ~labels["diverged"][:, None]
     ok &= (labels["pregrasp_penetration"] <= p.max_pregrasp_penetration)[:, None]
     labels["direction_pass"] = ok
@@ -221,18 +289,28 @@ def summarize(gs: Any) -> dict[str, Any]:
     pen = e["valid/penetration_depth"]
     status, counts = np.unique(e["valid/status"], return_counts=True)
     return dict(
-        n=int(s.size), n_success=int(s.sum()), success_rate=float(s.mean()) if s.size else 0.0,
+        n=int(s.size),
+        n_success=int(s.sum()),
+        success_rate=float(s.mean()) if s.size else 0.0,
         penetration_mean_mm=float(pen.mean() * 1e3) if s.size else 0.0,
         penetration_max_mm=float(pen.max() * 1e3) if s.size else 0.0,
-        direction_pass_rate=dict(zip(DIRECTION_NAMES,
-                                     e["valid/direction_pass"].mean(axis=0).tolist())),
+        direction_pass_rate=dict(
+            zip(DIRECTION_NAMES, e["valid/direction_pass"].mean(axis=0).tolist())
+        ),
         status=dict(zip(status.tolist(), counts.tolist())),
     )
 
 
-def trace_grasp(gs: Any, i: int = 0, *, every: int = 10, noslip_iterations: int = 2,
-                render: Callable[[Any], Any] | None = None,
-                protocol: Protocol = PROTOCOL, convex_method: str = "hull") -> dict[str, Any]:
+def trace_grasp(
+    gs: Any,
+    i: int = 0,
+    *,
+    every: int = 10,
+    noslip_iterations: int = 2,
+    render: Callable[[Any], Any] | None = None,
+    protocol: Protocol = PROTOCOL,
+    convex_method: str = "hull",
+) -> dict[str, Any]:
     """Run grasp ``i`` of ``gs`` through the six tests on C MuJoCo, recording the object.
 
     Returns ``t`` (K,), ``obj_pos`` (6, K, 3) object displacement from its initial
@@ -241,12 +319,22 @@ def trace_grasp(gs: Any, i: int = 0, *, every: int = 10, noslip_iterations: int 
     """
     from ._mujoco import trace_grasp as _trace
 
-    scene = build_scene(gs.hand, str(gs.obj_path[i]), float(gs.obj_scale[i]),
-                        noslip_iterations=noslip_iterations, protocol=protocol,
-                        convex_method=convex_method)
+    scene = build_scene(
+        gs.hand,
+        str(gs.obj_path[i]),
+        float(gs.obj_scale[i]),
+        noslip_iterations=noslip_iterations,
+        protocol=protocol,
+        convex_method=convex_method,
+    )
     sl = slice(i, i + 1)
-    plan = make_plan(scene, gs.pregrasp_qpos[sl], gs.grasp_qpos[sl], gs.squeeze_qpos[sl],
-                     gs.obj_pose[sl])
+    plan = make_plan(
+        scene,
+        gs.pregrasp_qpos[sl],
+        gs.grasp_qpos[sl],
+        gs.squeeze_qpos[sl],
+        gs.obj_pose[sl],
+    )
     out = _trace(scene, plan, 0, every=every, render=render)
     out["scene"] = scene
     return out

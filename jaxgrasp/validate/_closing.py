@@ -25,7 +25,9 @@ def _finger_branches(scene) -> list[np.ndarray]:
     adr_to_j = {int(a): k for k, a in enumerate(scene.hand_qadr)}
     for j in range(m.njnt):
         if int(m.jnt_qposadr[j]) in adr_to_j:
-            body_joints.setdefault(int(m.jnt_bodyid[j]), []).append(adr_to_j[int(m.jnt_qposadr[j])])
+            body_joints.setdefault(int(m.jnt_bodyid[j]), []).append(
+                adr_to_j[int(m.jnt_qposadr[j])]
+            )
     hb = set(scene.hand_bodies.tolist())
     parents = {b: int(m.body_parentid[b]) for b in hb}
     leaves = [b for b in hb if b not in parents.values()]
@@ -49,9 +51,19 @@ def _finger_branches(scene) -> list[np.ndarray]:
     return out
 
 
-def grasps_by_closing(hand: str, obj: str, obj_pose, wrist, q_open, q_closed, *,
-                      obj_scale: float = 1.0, back: float = 0.15, squeeze: float = 0.15,
-                      n_steps: int = 60):
+def grasps_by_closing(
+    hand: str,
+    obj: str,
+    obj_pose,
+    wrist,
+    q_open,
+    q_closed,
+    *,
+    obj_scale: float = 1.0,
+    back: float = 0.15,
+    squeeze: float = 0.15,
+    n_steps: int = 60,
+):
     """Grasps (a `GraspSet`) made by closing each finger until it touches the object.
 
     Args:
@@ -78,8 +90,11 @@ def grasps_by_closing(hand: str, obj: str, obj_pose, wrist, q_open, q_closed, *,
     obj_geoms = set(scene.obj_geoms.tolist())
     geom_branch = {}
     for bi, js in enumerate(branches):
-        bodies = {int(m.jnt_bodyid[j]) for j in range(m.njnt)
-                  if int(m.jnt_qposadr[j]) in set(scene.hand_qadr[js].tolist())}
+        bodies = {
+            int(m.jnt_bodyid[j])
+            for j in range(m.njnt)
+            if int(m.jnt_qposadr[j]) in set(scene.hand_qadr[js].tolist())
+        }
         for g in scene.hand_geoms:
             b = int(m.geom_bodyid[g])
             while b > 0 and b not in bodies:
@@ -98,12 +113,13 @@ def grasps_by_closing(hand: str, obj: str, obj_pose, wrist, q_open, q_closed, *,
                 sb = s_stop[bi] if stopped[bi] else s
                 q[js] = qo[i, js] + sb * (qc[i, js] - qo[i, js])
             d.qpos[:] = m.qpos0
-            d.qpos[scene.root_qadr:scene.root_qadr + 7] = wrist[i]
+            d.qpos[scene.root_qadr : scene.root_qadr + 7] = wrist[i]
             d.qpos[scene.hand_qadr] = q
-            d.qpos[scene.obj_qadr:scene.obj_qadr + 7] = obj_pose[i]
+            d.qpos[scene.obj_qadr : scene.obj_qadr + 7] = obj_pose[i]
             mujoco.mj_forward(m, d)
-            for (g1, g2), dist in zip(d.contact.geom[: d.ncon].tolist(),
-                                      d.contact.dist[: d.ncon].tolist()):
+            for (g1, g2), dist in zip(
+                d.contact.geom[: d.ncon].tolist(), d.contact.dist[: d.ncon].tolist()
+            ):
                 hg = g2 if g1 in obj_geoms else g1 if g2 in obj_geoms else None
                 if hg is not None and dist < 0 and hg in geom_branch:
                     bi = geom_branch[hg]
@@ -121,11 +137,22 @@ def grasps_by_closing(hand: str, obj: str, obj_pose, wrist, q_open, q_closed, *,
 
         pre[i], gr[i], sq[i] = at(-back), at(0.0), at(squeeze)
     lo, hi = m.jnt_range[:, 0], m.jnt_range[:, 1]
-    jid = [j for j in range(m.njnt) if int(m.jnt_qposadr[j]) in set(scene.hand_qadr.tolist())]
+    jid = [
+        j
+        for j in range(m.njnt)
+        if int(m.jnt_qposadr[j]) in set(scene.hand_qadr.tolist())
+    ]
     jid.sort(key=lambda j: int(m.jnt_qposadr[j]))
     lim = m.jnt_limited[jid].astype(bool)
     for a in (pre, gr, sq):
         a[:, 7:] = np.where(lim, np.clip(a[:, 7:], lo[jid], hi[jid]), a[:, 7:])
-    return GraspSet(hand=hand, joint_names=scene.joint_names, obj_path=obj,
-                    obj_scale=obj_scale, obj_pose=obj_pose, pregrasp_qpos=pre,
-                    grasp_qpos=gr, squeeze_qpos=sq)
+    return GraspSet(
+        hand=hand,
+        joint_names=scene.joint_names,
+        obj_path=obj,
+        obj_scale=obj_scale,
+        obj_pose=obj_pose,
+        pregrasp_qpos=pre,
+        grasp_qpos=gr,
+        squeeze_qpos=sq,
+    )

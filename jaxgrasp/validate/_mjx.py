@@ -14,10 +14,13 @@ same scene model; pre-grasps that fail the filter are not simulated.
 CPU tuning (`MJX_DEFAULTS`), chosen by agreement with the C backend (tests and
 experiments/bench_validation.py): contacts only between hand collision geoms and the
 object (explicit pairs, see `_scene`); Newton solver capped at 30 iterations and 20
-line-search iterations. With 4 / 4 a parallel-jaw grasp squeezed 8 mm beyond contact
-slipped out in MJX (3.8 m displacement) while C MuJoCo held it; with 30 / 20 the verdicts
-and displacements matched C to 0.1 mm, at the same run time (Newton stops at its
-tolerance after a few iterations; the cap only matters where it has not converged).
+line-search iterations. On the 50-grasp agreement set of tests/test_validate.py,
+4 / 4 matched C MuJoCo's labels on 62% of the grasps (the unconverged solver lets
+squeezed grasps slip: one parallel-jaw grasp moved 3.8 m in MJX and 1.5 mm in C) and
+30 / 20 on 100%, at 2.8x the run time (28 s vs 10 s for 50 grasps, chunks of 10;
+under vmap every environment runs as many iterations as the slowest one).
+Chunks default to 16 grasps (96 environments): one chunk of 45 grasps (270
+environments) ran far slower than five chunks of 10 on this CPU, not yet explained.
 One `mjx.step` call site: the closing phase runs in each of the 6 direction
 environments (+31% env-steps vs sharing it, one compiled step instead of two).
 """
@@ -49,9 +52,15 @@ def _mjx():
 
 def _build(scene: Scene, B: int, options: dict):
     """The jitted chunk program for ``scene`` and chunk size ``B`` (cached)."""
-    key = (scene.hand, scene.obj, scene.obj_scale, scene.info.get("convex_method"),
-           scene.protocol, B,
-           tuple(sorted(options.items())))
+    key = (
+        scene.hand,
+        scene.obj,
+        scene.obj_scale,
+        scene.info.get("convex_method"),
+        scene.protocol,
+        B,
+        tuple(sorted(options.items())),
+    )
     if key in _CACHE:
         return _CACHE[key]
     import jax
@@ -62,8 +71,10 @@ def _build(scene: Scene, B: int, options: dict):
     m = scene.model
     m.opt.iterations = int(options["iterations"])
     m.opt.ls_iterations = int(options["ls_iterations"])
-    m.opt.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON,
-                    "cg": mujoco.mjtSolver.mjSOL_CG}[options["solver"]]
+    m.opt.solver = {
+        "newton": mujoco.mjtSolver.mjSOL_NEWTON,
+        "cg": mujoco.mjtSolver.mjSOL_CG,
+    }[options["solver"]]
     with jax.numpy_rank_promotion("allow"):
         mx = mjx.put_model(m)
         d0 = mjx.make_data(mx)
@@ -74,24 +85,30 @@ def _build(scene: Scene, B: int, options: dict):
     def env(qpos0, ctrl, mpos, mquat, force):
         # One call site of mjx.step (compile time is roughly linear in call sites):
         # a scan over S segments of g steps with per-segment controls and force.
-        d = d0.replace(qpos=qpos0, ctrl=ctrl[0],
-                       mocap_pos=d0.mocap_pos.at[mocap].set(mpos[0]),
-                       mocap_quat=d0.mocap_quat.at[mocap].set(mquat[0]))
+        d = d0.replace(
+            qpos=qpos0,
+            ctrl=ctrl[0],
+            mocap_pos=d0.mocap_pos.at[mocap].set(mpos[0]),
+            mocap_quat=d0.mocap_quat.at[mocap].set(mquat[0]),
+        )
         con = d._impl.contact
         carry0 = (d, con.geom, con.dist)
 
         def seg(carry, x):
             d, cg, cd = carry
             k, c, pp, qq, f = x
-            d = d.replace(ctrl=c, mocap_pos=d.mocap_pos.at[mocap].set(pp),
-                          mocap_quat=d.mocap_quat.at[mocap].set(qq),
-                          xfrc_applied=d.xfrc_applied.at[ob, :3].set(f))
+            d = d.replace(
+                ctrl=c,
+                mocap_pos=d.mocap_pos.at[mocap].set(pp),
+                mocap_quat=d.mocap_quat.at[mocap].set(qq),
+                xfrc_applied=d.xfrc_applied.at[ob, :3].set(f),
+            )
             d = jax.lax.fori_loop(0, g, lambda _, dd: mjx.step(mx, dd), d)
             con = d._impl.contact
             at_close = k == close_end
             cg = jnp.where(at_close, con.geom, cg)
             cd = jnp.where(at_close, con.dist, cd)
-            return (d, cg, cd), d.qpos[qa:qa + 7]
+            return (d, cg, cd), d.qpos[qa : qa + 7]
 
         xs = (jnp.arange(S), ctrl[1:], mpos[1:], mquat[1:], force)
         (d, cg, cd), poses = jax.lax.scan(seg, carry0, xs)
@@ -101,14 +118,18 @@ def _build(scene: Scene, B: int, options: dict):
     fn = jax.jit(program)
     dt = jnp.zeros(()).dtype
     E = 6 * B
-    args = [jax.ShapeDtypeStruct(s, dt) for s in (
-        (E, m.nq), (E, S + 1, m.nu), (E, S + 1, 3), (E, S + 1, 4), (E, S, 3))]
+    args = [
+        jax.ShapeDtypeStruct(s, dt)
+        for s in ((E, m.nq), (E, S + 1, m.nu), (E, S + 1, 3), (E, S + 1, 4), (E, S, 3))
+    ]
     t0 = time.perf_counter()
     # MJX relies on implicit rank promotion; allow it whatever the caller configured.
     with jax.numpy_rank_promotion("allow"):
         compiled = fn.lower(*args).compile()
-    info = dict(compile_s=time.perf_counter() - t0,
-                peak_rss_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20)
+    info = dict(
+        compile_s=time.perf_counter() - t0,
+        peak_rss_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+    )
     _CACHE[key] = (compiled, info)
     return compiled, info
 
@@ -147,8 +168,15 @@ def _schedule(scene: Scene, plan: Plan, idx: np.ndarray):
     return (r6(plan.qpos0[idx]), r6(ctrl), r6(mpos), r6(mquat), force.reshape(-1, S, 3))
 
 
-def run_mjx(scene: Scene, plan: Plan, *, batch_size: int = 256, progress=None,
-            options: dict | None = None, timings: dict | None = None) -> dict:
+def run_mjx(
+    scene: Scene,
+    plan: Plan,
+    *,
+    batch_size: int = 256,
+    progress=None,
+    options: dict | None = None,
+    timings: dict | None = None,
+) -> dict:
     """Run the protocol for all grasps of ``plan`` on MJX; returns stacked labels."""
     import mujoco
 
@@ -156,10 +184,15 @@ def run_mjx(scene: Scene, plan: Plan, *, batch_size: int = 256, progress=None,
     p = scene.protocol
     m = scene.model
     N = plan.qpos0.shape[0]
-    out = dict(displacement=np.full((N, 6), np.nan), rotation_deg=np.full((N, 6), np.nan),
-               pregrasp_penetration=np.zeros(N), penetration_depth=np.zeros(N),
-               contact_links=np.zeros(N, np.int64), diverged=np.zeros(N, bool),
-               status=np.full(N, "ok", dtype="<U24"))
+    out = dict(
+        displacement=np.full((N, 6), np.nan),
+        rotation_deg=np.full((N, 6), np.nan),
+        pregrasp_penetration=np.zeros(N),
+        penetration_depth=np.zeros(N),
+        contact_links=np.zeros(N, np.int64),
+        diverged=np.zeros(N, bool),
+        status=np.full(N, "ok", dtype="<U24"),
+    )
     d = mujoco.MjData(m)
     for i in range(N):  # kinematic checks on C MuJoCo (same scene model)
         d.qpos[:] = plan.grasp_qpos[i]
@@ -169,8 +202,9 @@ def run_mjx(scene: Scene, plan: Plan, *, batch_size: int = 256, progress=None,
         mujoco.mj_forward(m, d)
         out["pregrasp_penetration"][i] = contact_report(scene, d)[0]
     run = np.flatnonzero(out["pregrasp_penetration"] <= p.max_pregrasp_penetration)
-    out["status"][out["pregrasp_penetration"] > p.max_pregrasp_penetration] = \
+    out["status"][out["pregrasp_penetration"] > p.max_pregrasp_penetration] = (
         "pregrasp_penetration"
+    )
     if progress is not None and N - len(run):
         progress(N - len(run))
     if len(run) == 0:
@@ -180,10 +214,12 @@ def run_mjx(scene: Scene, plan: Plan, *, batch_size: int = 256, progress=None,
     t_run = 0.0
     obj_geoms = set(scene.obj_geoms.tolist())
     for start in range(0, len(run), B):
-        idx = run[start:start + B]
+        idx = run[start : start + B]
         pad = np.r_[idx, np.full(B - len(idx), idx[-1])]
         t0 = time.perf_counter()
-        poses, closed, cgeom, cdist = (np.asarray(x) for x in fn(*_schedule(scene, plan, pad)))
+        poses, closed, cgeom, cdist = (
+            np.asarray(x) for x in fn(*_schedule(scene, plan, pad))
+        )
         t_run += time.perf_counter() - t0
         k = len(idx)
         poses = poses.reshape(B, 6, p.n_checks, 7)[:k]
@@ -207,7 +243,9 @@ def run_mjx(scene: Scene, plan: Plan, *, batch_size: int = 256, progress=None,
         out["displacement"][idx], out["rotation_deg"][idx] = disp, rot
         out["diverged"][idx] = div
         ok = (disp < p.max_displacement) & (rot < p.max_rotation_deg)
-        out["status"][idx] = np.where(div, "diverged", np.where(ok.all(-1), "ok", "moved"))
+        out["status"][idx] = np.where(
+            div, "diverged", np.where(ok.all(-1), "ok", "moved")
+        )
         for j, i in enumerate(idx):
             touching = set()
             for (g1, g2), dist in zip(cgeom[j].tolist(), cdist[j].tolist()):

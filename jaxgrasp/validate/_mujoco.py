@@ -28,8 +28,9 @@ def contact_report(scene: Scene, d) -> tuple[float, int]:
     obj = set(scene.obj_geoms.tolist())
     depth = 0.0
     bodies = set()
-    for (g1, g2), dist in zip(d.contact.geom[: d.ncon].tolist(),
-                              d.contact.dist[: d.ncon].tolist()):
+    for (g1, g2), dist in zip(
+        d.contact.geom[: d.ncon].tolist(), d.contact.dist[: d.ncon].tolist()
+    ):
         if (g1 in obj) == (g2 in obj):
             continue
         depth = max(depth, -dist)
@@ -57,7 +58,10 @@ def _diverged(scene: Scene, d, pos0: np.ndarray) -> bool:
     q = d.qpos
     if not np.all(np.isfinite(q)) or not np.all(np.isfinite(d.qvel)):
         return True
-    return bool(np.linalg.norm(q[scene.obj_qadr:scene.obj_qadr + 3] - pos0) > DIVERGED_DISTANCE)
+    return bool(
+        np.linalg.norm(q[scene.obj_qadr : scene.obj_qadr + 3] - pos0)
+        > DIVERGED_DISTANCE
+    )
 
 
 def _close(scene: Scene, plan: Plan, i: int, d) -> bool:
@@ -90,22 +94,38 @@ def _test(scene: Scene, plan: Plan, i: int, d, direction: np.ndarray, early_exit
         mujoco.mj_step(m, d, nstep=p.steps_per_check)
         if _diverged(scene, d, plan.obj_pos0[i]):
             return np.inf, np.inf, True
-        disp = max(disp, float(np.linalg.norm(d.qpos[a:a + 3] - plan.obj_pos0[i])))
-        rot = max(rot, float(rotation_deg(plan.obj_quat0[i], d.qpos[a + 3:a + 7])))
+        disp = max(disp, float(np.linalg.norm(d.qpos[a : a + 3] - plan.obj_pos0[i])))
+        rot = max(rot, float(rotation_deg(plan.obj_quat0[i], d.qpos[a + 3 : a + 7])))
         if early_exit and (disp >= p.max_displacement or rot >= p.max_rotation_deg):
             break
     return disp, rot, False
 
 
-def run_one(scene: Scene, plan: Plan, i: int, d, d_test, *, share_closing: bool = True,
-            early_exit: bool = True, stop_at_first_failure: bool = False) -> dict:
+def run_one(
+    scene: Scene,
+    plan: Plan,
+    i: int,
+    d,
+    d_test,
+    *,
+    share_closing: bool = True,
+    early_exit: bool = True,
+    stop_at_first_failure: bool = False,
+) -> dict:
     """Validate grasp ``i`` of ``plan`` with two scratch MjData; returns its labels."""
     import mujoco
 
     m = scene.model
     p = scene.protocol
-    out = dict(disp=np.full(6, np.nan), rot=np.full(6, np.nan), diverged=False,
-               pre_pen=0.0, pen=0.0, links=0, status="ok")
+    out = dict(
+        disp=np.full(6, np.nan),
+        rot=np.full(6, np.nan),
+        diverged=False,
+        pre_pen=0.0,
+        pen=0.0,
+        links=0,
+        status="ok",
+    )
     # Penetration at the grasp (kinematic: contacts of the grasp configuration).
     d_test.qpos[:] = plan.grasp_qpos[i]
     mujoco.mj_forward(m, d_test)
@@ -137,9 +157,16 @@ def run_one(scene: Scene, plan: Plan, i: int, d, d_test, *, share_closing: bool 
     return out
 
 
-def run_mujoco(scene: Scene, plan: Plan, *, workers: int | None = None,
-               share_closing: bool = True, early_exit: bool = True,
-               stop_at_first_failure: bool = False, progress=None) -> list[dict]:
+def run_mujoco(
+    scene: Scene,
+    plan: Plan,
+    *,
+    workers: int | None = None,
+    share_closing: bool = True,
+    early_exit: bool = True,
+    stop_at_first_failure: bool = False,
+    progress=None,
+) -> list[dict]:
     """Run the protocol for every grasp of ``plan`` on ``workers`` threads."""
     import mujoco
 
@@ -156,9 +183,16 @@ def run_mujoco(scene: Scene, plan: Plan, *, workers: int | None = None,
                 i = next(counter, None)
             if i is None:
                 return
-            results[i] = run_one(scene, plan, i, d, d_test, share_closing=share_closing,
-                                 early_exit=early_exit,
-                                 stop_at_first_failure=stop_at_first_failure)
+            results[i] = run_one(
+                scene,
+                plan,
+                i,
+                d,
+                d_test,
+                share_closing=share_closing,
+                early_exit=early_exit,
+                stop_at_first_failure=stop_at_first_failure,
+            )
             if progress is not None:
                 progress(1)
 
@@ -172,7 +206,9 @@ def run_mujoco(scene: Scene, plan: Plan, *, workers: int | None = None,
     return results  # type: ignore[return-value]
 
 
-def trace_grasp(scene: Scene, plan: Plan, i: int, *, every: int = 10, render=None) -> dict:
+def trace_grasp(
+    scene: Scene, plan: Plan, i: int, *, every: int = 10, render=None
+) -> dict:
     """Re-run grasp ``i`` on C MuJoCo and record the object every ``every`` steps.
 
     Returns ``t`` (K,) seconds from the reset, ``obj_pos`` (6, K, 3), ``rot_deg`` (6, K)
@@ -188,8 +224,8 @@ def trace_grasp(scene: Scene, plan: Plan, i: int, *, every: int = 10, render=Non
 
     def record(dd, out_p, out_r, out_f):
         a = scene.obj_qadr
-        out_p.append(dd.qpos[a:a + 3] - plan.obj_pos0[i])
-        out_r.append(float(rotation_deg(plan.obj_quat0[i], dd.qpos[a + 3:a + 7])))
+        out_p.append(dd.qpos[a : a + 3] - plan.obj_pos0[i])
+        out_r.append(float(rotation_deg(plan.obj_quat0[i], dd.qpos[a + 3 : a + 7])))
         if render is not None:
             out_f.append(render(dd))
 
@@ -216,6 +252,10 @@ def trace_grasp(scene: Scene, plan: Plan, i: int, *, every: int = 10, render=Non
         rec_rot.append(tr)
         frames.append(tf)
     K = len(rec_pos[0])
-    return dict(t=np.arange(K) * every * m.opt.timestep, obj_pos=np.array(rec_pos),
-                rot_deg=np.array(rec_rot), closing_steps=p.closing_steps,
-                frames=frames if render is not None else None)
+    return dict(
+        t=np.arange(K) * every * m.opt.timestep,
+        obj_pos=np.array(rec_pos),
+        rot_deg=np.array(rec_rot),
+        closing_steps=p.closing_steps,
+        frames=frames if render is not None else None,
+    )

@@ -10,12 +10,20 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["Protocol", "PROTOCOL", "DIRECTIONS", "make_plan", "joint_targets_to_ctrl",
-           "rotation_deg", "Plan"]
+__all__ = [
+    "Protocol",
+    "PROTOCOL",
+    "DIRECTIONS",
+    "make_plan",
+    "joint_targets_to_ctrl",
+    "rotation_deg",
+    "Plan",
+]
 
 # World directions of the test force, in this order everywhere (labels' last axis).
-DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
-                      np.float64)
+DIRECTIONS = np.array(
+    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float64
+)
 DIRECTION_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
@@ -25,11 +33,11 @@ class Protocol:
 
     timestep: float = 0.004
     impratio: float = 10.0
-    n_waypoints: int = 10          # per segment (pre-grasp -> grasp, grasp -> squeeze)
-    steps_per_waypoint: int = 10   # 10 x 10 x 0.004 s = 0.4 s per segment
+    n_waypoints: int = 10  # per segment (pre-grasp -> grasp, grasp -> squeeze)
+    steps_per_waypoint: int = 10  # 10 x 10 x 0.004 s = 0.4 s per segment
     n_checks: int = 10
-    steps_per_check: int = 50      # 10 x 50 x 0.004 s = 2 s of test force
-    force_per_mass: float = 10.0   # |F| = 10 * mass (N), along each direction
+    steps_per_check: int = 50  # 10 x 50 x 0.004 s = 2 s of test force
+    force_per_mass: float = 10.0  # |F| = 10 * mass (N), along each direction
     max_displacement: float = 0.05  # m
     max_rotation_deg: float = 15.0
     max_pregrasp_penetration: float = 0.01  # m; deeper pre-grasps fail at once
@@ -98,7 +106,8 @@ def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
 def rotation_deg(q0: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Angle (degrees) of the rotation between unit quaternions q0 and q (any batch)."""
     dot = np.abs(np.sum(q0 * q, axis=-1)) / (
-        np.linalg.norm(q0, axis=-1) * np.linalg.norm(q, axis=-1))
+        np.linalg.norm(q0, axis=-1) * np.linalg.norm(q, axis=-1)
+    )
     return np.degrees(2.0 * np.arccos(np.clip(dot, 0.0, 1.0)))
 
 
@@ -117,16 +126,22 @@ def joint_targets_to_ctrl(scene, joints: np.ndarray) -> np.ndarray:
     m = scene.model
     joints = np.asarray(joints, np.float64)
     if joints.ndim != 2 or joints.shape[1] != scene.n_joints:
-        raise ValueError(f"joint targets must be (K, {scene.n_joints}), got {joints.shape}")
+        raise ValueError(
+            f"joint targets must be (K, {scene.n_joints}), got {joints.shape}"
+        )
     d = mujoco.MjData(m)
     out = np.zeros((joints.shape[0], m.nu))
     gain0, gain1 = m.actuator_gainprm[:, 0], m.actuator_gainprm[:, 1]
     b0, b1 = m.actuator_biasprm[:, 0], m.actuator_biasprm[:, 1]
     if np.any(np.abs(b1) < 1e-12):
-        bad = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) or f"actuator{a}"
-               for a in np.flatnonzero(np.abs(b1) < 1e-12)]
-        raise ValueError(f"actuators {bad} have no position feedback (not servos): "
-                         "validation needs actuators that hold a joint target")
+        bad = [
+            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) or f"actuator{a}"
+            for a in np.flatnonzero(np.abs(b1) < 1e-12)
+        ]
+        raise ValueError(
+            f"actuators {bad} have no position feedback (not servos): "
+            "validation needs actuators that hold a joint target"
+        )
     for k, q in enumerate(joints):
         d.qpos[:] = m.qpos0
         d.qpos[scene.hand_qadr] = q
@@ -144,8 +159,13 @@ def joint_targets_to_ctrl(scene, joints: np.ndarray) -> np.ndarray:
     return out
 
 
-def make_plan(scene, pregrasp: np.ndarray, grasp: np.ndarray, squeeze: np.ndarray,
-              obj_pose: np.ndarray) -> Plan:
+def make_plan(
+    scene,
+    pregrasp: np.ndarray,
+    grasp: np.ndarray,
+    squeeze: np.ndarray,
+    obj_pose: np.ndarray,
+) -> Plan:
     """Precompute reset states and waypoints for B grasps (qpos rows are 7 + n wide)."""
     p = scene.protocol
     n = scene.n_joints
@@ -153,15 +173,19 @@ def make_plan(scene, pregrasp: np.ndarray, grasp: np.ndarray, squeeze: np.ndarra
     arrays = [np.asarray(a, np.float64) for a in (pregrasp, grasp, squeeze)]
     for name, a in zip(("pregrasp_qpos", "grasp_qpos", "squeeze_qpos"), arrays):
         if a.ndim != 2 or a.shape[1] != 7 + n:
-            raise ValueError(f"{name} must be (B, {7 + n}) for hand {scene.hand!r} "
-                             f"({n} joints), got {a.shape}")
+            raise ValueError(
+                f"{name} must be (B, {7 + n}) for hand {scene.hand!r} "
+                f"({n} joints), got {a.shape}"
+            )
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{name} has non-finite values")
     pre, gr, sq = arrays
     B = pre.shape[0]
     obj_pose = np.broadcast_to(np.asarray(obj_pose, np.float64), (B, 7))
     W = p.n_waypoints
-    t = np.arange(1, W + 1) / W  # waypoint i reaches i/W of the segment; the last = target
+    t = (
+        np.arange(1, W + 1) / W
+    )  # waypoint i reaches i/W of the segment; the last = target
 
     def seg(a, b):
         pos = a[:, None, :3] + t[None, :, None] * (b[:, None, :3] - a[:, None, :3])
@@ -174,19 +198,29 @@ def make_plan(scene, pregrasp: np.ndarray, grasp: np.ndarray, squeeze: np.ndarra
     mpos = np.concatenate([p1, p2], axis=1)
     mquat = np.concatenate([q1, q2], axis=1)
     jnt = np.concatenate([j1, j2], axis=1)
-    ctrl_all = joint_targets_to_ctrl(scene, np.concatenate([pre[:, 7:], jnt.reshape(-1, n)]))
+    ctrl_all = joint_targets_to_ctrl(
+        scene, np.concatenate([pre[:, 7:], jnt.reshape(-1, n)])
+    )
     ctrl0, ctrl = ctrl_all[:B], ctrl_all[B:].reshape(B, 2 * W, m.nu)
 
     def state(q):
         s = np.tile(m.qpos0, (B, 1))
-        s[:, scene.root_qadr:scene.root_qadr + 3] = q[:, :3]
-        s[:, scene.root_qadr + 3:scene.root_qadr + 7] = _normalize(q[:, 3:7])
+        s[:, scene.root_qadr : scene.root_qadr + 3] = q[:, :3]
+        s[:, scene.root_qadr + 3 : scene.root_qadr + 7] = _normalize(q[:, 3:7])
         s[:, scene.hand_qadr] = q[:, 7:]
-        s[:, scene.obj_qadr:scene.obj_qadr + 3] = obj_pose[:, :3]
-        s[:, scene.obj_qadr + 3:scene.obj_qadr + 7] = _normalize(obj_pose[:, 3:7])
+        s[:, scene.obj_qadr : scene.obj_qadr + 3] = obj_pose[:, :3]
+        s[:, scene.obj_qadr + 3 : scene.obj_qadr + 7] = _normalize(obj_pose[:, 3:7])
         return s
 
-    return Plan(qpos0=state(pre), ctrl0=ctrl0, mocap_pos0=pre[:, :3].copy(),
-                mocap_quat0=_normalize(pre[:, 3:7]), ctrl=ctrl, mocap_pos=mpos,
-                mocap_quat=mquat, obj_pos0=obj_pose[:, :3].copy(),
-                obj_quat0=_normalize(obj_pose[:, 3:7]), grasp_qpos=state(gr))
+    return Plan(
+        qpos0=state(pre),
+        ctrl0=ctrl0,
+        mocap_pos0=pre[:, :3].copy(),
+        mocap_quat0=_normalize(pre[:, 3:7]),
+        ctrl=ctrl,
+        mocap_pos=mpos,
+        mocap_quat=mquat,
+        obj_pos0=obj_pose[:, :3].copy(),
+        obj_quat0=_normalize(obj_pose[:, 3:7]),
+        grasp_qpos=state(gr),
+    )

@@ -33,7 +33,13 @@ __all__ = ["Scene", "build_scene"]
 
 OBJECT_MASS = 0.1
 HAND_PREFIX = "hand/"
-CONTACT_FRICTION = (0.6, 0.6, 0.02, 1e-4, 1e-4)  # sliding, sliding, torsional, rolling x2
+CONTACT_FRICTION = (
+    0.6,
+    0.6,
+    0.02,
+    1e-4,
+    1e-4,
+)  # sliding, sliding, torsional, rolling x2
 CONTACT_CONDIM = 4
 HAND_SOLREF = (0.005, 1.0)
 HAND_SOLIMP = (0.5, 0.99, 0.0001, 0.5, 2.0)
@@ -106,8 +112,9 @@ def _mjx_supported(t1: int, t2: int) -> bool:
 def _cylinder_mesh(radius: float, half_height: float, n: int = 24):
     ang = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
     ring = np.stack([radius * np.cos(ang), radius * np.sin(ang)], axis=1)
-    V = np.concatenate([np.c_[ring, np.full(n, -half_height)],
-                        np.c_[ring, np.full(n, half_height)]])
+    V = np.concatenate(
+        [np.c_[ring, np.full(n, -half_height)], np.c_[ring, np.full(n, half_height)]]
+    )
     return V
 
 
@@ -185,11 +192,15 @@ def build_scene(
     root.explicitinertial = True
     frame = root.add_frame()
     spec.attach(hand_spec, prefix=HAND_PREFIX, frame=frame)
-    weld = spec.add_equality(name="wrist_weld", type=mujoco.mjtEq.mjEQ_WELD,
-                             objtype=mujoco.mjtObj.mjOBJ_BODY,
-                             name1="wrist_mocap", name2="hand_root")
+    weld = spec.add_equality(
+        name="wrist_weld",
+        type=mujoco.mjtEq.mjEQ_WELD,
+        objtype=mujoco.mjtObj.mjOBJ_BODY,
+        name1="wrist_mocap",
+        name2="hand_root",
+    )
     weld.data[:] = 0.0
-    weld.data[6] = 1.0   # relpose quaternion (identity): root pose = mocap pose
+    weld.data[6] = 1.0  # relpose quaternion (identity): root pose = mocap pose
     weld.data[10] = 1.0  # torquescale
     del mocap
 
@@ -199,21 +210,32 @@ def build_scene(
     gt = mujoco.mjtGeom
     obj_kind = shape.kind
     obj_params = tuple(float(x) for x in np.asarray(shape.params).ravel())
-    pieces = (list(convex_pieces(shape, method=convex_method)) if obj_kind == "mesh" else [])
-    T_shape = np.asarray(shape.pose, np.float64)  # primitives: geom pose in the object frame
+    pieces = (
+        list(convex_pieces(shape, method=convex_method)) if obj_kind == "mesh" else []
+    )
+    T_shape = np.asarray(
+        shape.pose, np.float64
+    )  # primitives: geom pose in the object frame
 
     hand_geoms = [g for g in spec.geoms if g.name.startswith(HAND_PREFIX)]
     hand_coll = [g for g in hand_geoms if _is_collision_geom(g)]
     substitutions: list[str] = []
     if for_mjx:
-        obj_type = {"sphere": gt.mjGEOM_SPHERE, "box": gt.mjGEOM_BOX,
-                    "cylinder": gt.mjGEOM_CYLINDER, "capsule": gt.mjGEOM_CAPSULE,
-                    "mesh": gt.mjGEOM_MESH}[obj_kind]
-        if obj_kind == "cylinder" and not all(_mjx_supported(g.type, obj_type)
-                                              for g in hand_coll):
+        obj_type = {
+            "sphere": gt.mjGEOM_SPHERE,
+            "box": gt.mjGEOM_BOX,
+            "cylinder": gt.mjGEOM_CYLINDER,
+            "capsule": gt.mjGEOM_CAPSULE,
+            "mesh": gt.mjGEOM_MESH,
+        }[obj_kind]
+        if obj_kind == "cylinder" and not all(
+            _mjx_supported(g.type, obj_type) for g in hand_coll
+        ):
             # MJX collides cylinders with spheres and capsules only: use the prism hull.
             r, hh = obj_params
-            substitutions.append(f"object cylinder -> 24-gon prism mesh (r={r:g}, hh={hh:g})")
+            substitutions.append(
+                f"object cylinder -> 24-gon prism mesh (r={r:g}, hh={hh:g})"
+            )
             V = _cylinder_mesh(r, hh) @ T_shape[:3, :3].T + T_shape[:3, 3]
             obj_kind, pieces = "mesh", [(V, None)]
             obj_type = gt.mjGEOM_MESH
@@ -225,7 +247,8 @@ def build_scene(
             if new is None or not _mjx_supported(new, obj_type):
                 raise NotImplementedError(
                     f"MJX cannot collide hand geom {g.name!r} ({old}) with a {obj_kind} "
-                    "object and jaxgrasp has no substitute for it")
+                    "object and jaxgrasp has no substitute for it"
+                )
             g.type = new
             substitutions.append(f"{g.name or 'unnamed geom'}: {old} -> {gt(new).name}")
 
@@ -241,18 +264,29 @@ def build_scene(
             obj_geom_names.append(f"object/{i}")
     else:
         size = list(obj_params) + [0.0] * (3 - len(obj_params))
-        t = {"sphere": gt.mjGEOM_SPHERE, "box": gt.mjGEOM_BOX,
-             "cylinder": gt.mjGEOM_CYLINDER, "capsule": gt.mjGEOM_CAPSULE}[obj_kind]
+        t = {
+            "sphere": gt.mjGEOM_SPHERE,
+            "box": gt.mjGEOM_BOX,
+            "cylinder": gt.mjGEOM_CYLINDER,
+            "capsule": gt.mjGEOM_CAPSULE,
+        }[obj_kind]
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, T_shape[:3, :3].ravel())
-        body.add_geom(name="object/0", type=t, size=size, pos=T_shape[:3, 3].tolist(),
-                      quat=quat.tolist())
+        body.add_geom(
+            name="object/0",
+            type=t,
+            size=size,
+            pos=T_shape[:3, 3].tolist(),
+            quat=quat.tolist(),
+        )
         obj_geom_names.append("object/0")
 
     obj_geoms_spec = [g for g in spec.geoms if g.name in obj_geom_names]
     for g in hand_coll + obj_geoms_spec:
         g.condim = CONTACT_CONDIM
-        g.friction = list(CONTACT_FRICTION[1:4]) if len(g.friction) == 3 else CONTACT_FRICTION
+        g.friction = (
+            list(CONTACT_FRICTION[1:4]) if len(g.friction) == 3 else CONTACT_FRICTION
+        )
         g.solref = list(HAND_SOLREF)
         g.solimp = list(HAND_SOLIMP)
         g.margin = 0.0
@@ -279,11 +313,22 @@ def build_scene(
     try:
         model = spec.compile()
     except ValueError as e:
-        raise ValueError(f"could not compile the validation scene for {hand!r} + {obj!r}: {e}") from None
-    return _index(model, spec, hand=str(hand), obj=str(obj), obj_scale=float(obj_scale),
-                  hand_coll=[g.name for g in hand_coll], obj_geom_names=obj_geom_names,
-                  substitutions=tuple(substitutions), for_mjx=for_mjx, protocol=protocol,
-                  convex_method=convex_method)
+        raise ValueError(
+            f"could not compile the validation scene for {hand!r} + {obj!r}: {e}"
+        ) from None
+    return _index(
+        model,
+        spec,
+        hand=str(hand),
+        obj=str(obj),
+        obj_scale=float(obj_scale),
+        hand_coll=[g.name for g in hand_coll],
+        obj_geom_names=obj_geom_names,
+        substitutions=tuple(substitutions),
+        for_mjx=for_mjx,
+        protocol=protocol,
+        convex_method=convex_method,
+    )
 
 
 # Geom types MJX cannot collide with meshes / boxes, and the general substitute:
@@ -293,8 +338,20 @@ def build_scene(
 _MJX_SUBSTITUTE = {5: 3, 4: 6}  # mjGEOM_CYLINDER -> CAPSULE, mjGEOM_ELLIPSOID -> BOX
 
 
-def _index(model, spec, *, hand, obj, obj_scale, hand_coll, obj_geom_names,
-           substitutions, for_mjx, protocol, convex_method) -> Scene:
+def _index(
+    model,
+    spec,
+    *,
+    hand,
+    obj,
+    obj_scale,
+    hand_coll,
+    obj_geom_names,
+    substitutions,
+    for_mjx,
+    protocol,
+    convex_method,
+) -> Scene:
     mujoco = _mj()
     obj_t = mujoco.mjtObj
     # Object mass: 0.1 kg whatever its size, inertia scaled with it (shape kept).
@@ -306,28 +363,46 @@ def _index(model, spec, *, hand, obj, obj_scale, hand_coll, obj_geom_names,
     mujoco.mj_setConst(model, d)
 
     root_body = mujoco.mj_name2id(model, obj_t.mjOBJ_BODY, "hand_root")
-    joints = [j for j in range(model.njnt)
-              if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE]
+    joints = [
+        j for j in range(model.njnt) if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE
+    ]
     joints.sort(key=lambda j: int(model.jnt_qposadr[j]))
-    names = tuple(mujoco.mj_id2name(model, obj_t.mjOBJ_JOINT, j)[len(HAND_PREFIX):]
-                  for j in joints)
-    hand_bodies = [b for b in range(model.nbody) if b != root_body and
-                   _is_descendant(model, b, root_body)]
+    names = tuple(
+        mujoco.mj_id2name(model, obj_t.mjOBJ_JOINT, j)[len(HAND_PREFIX) :]
+        for j in joints
+    )
+    hand_bodies = [
+        b
+        for b in range(model.nbody)
+        if b != root_body and _is_descendant(model, b, root_body)
+    ]
     jr = mujoco.mj_name2id(model, obj_t.mjOBJ_JOINT, "hand_root")
     jo = mujoco.mj_name2id(model, obj_t.mjOBJ_JOINT, "object")
     gid = lambda n: mujoco.mj_name2id(model, obj_t.mjOBJ_GEOM, n)  # noqa: E731
     return Scene(
-        model=model, hand=hand, obj=obj, obj_scale=obj_scale, joint_names=names,
+        model=model,
+        hand=hand,
+        obj=obj,
+        obj_scale=obj_scale,
+        joint_names=names,
         hand_qadr=np.array([model.jnt_qposadr[j] for j in joints], np.int64),
         hand_dadr=np.array([model.jnt_dofadr[j] for j in joints], np.int64),
-        root_qadr=int(model.jnt_qposadr[jr]), root_dadr=int(model.jnt_dofadr[jr]),
-        obj_qadr=int(model.jnt_qposadr[jo]), obj_dadr=int(model.jnt_dofadr[jo]),
-        obj_body=ob, mocap_id=int(model.body_mocapid[
-            mujoco.mj_name2id(model, obj_t.mjOBJ_BODY, "wrist_mocap")]),
+        root_qadr=int(model.jnt_qposadr[jr]),
+        root_dadr=int(model.jnt_dofadr[jr]),
+        obj_qadr=int(model.jnt_qposadr[jo]),
+        obj_dadr=int(model.jnt_dofadr[jo]),
+        obj_body=ob,
+        mocap_id=int(
+            model.body_mocapid[
+                mujoco.mj_name2id(model, obj_t.mjOBJ_BODY, "wrist_mocap")
+            ]
+        ),
         hand_geoms=np.array([gid(n) for n in hand_coll], np.int64),
         obj_geoms=np.array([gid(n) for n in obj_geom_names], np.int64),
-        hand_bodies=np.array(hand_bodies, np.int64), protocol=protocol,
-        substitutions=substitutions, for_mjx=for_mjx,
+        hand_bodies=np.array(hand_bodies, np.int64),
+        protocol=protocol,
+        substitutions=substitutions,
+        for_mjx=for_mjx,
         info=dict(convex_method=convex_method),
     )
 
