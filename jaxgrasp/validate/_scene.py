@@ -109,6 +109,19 @@ def _mjx_supported(t1: int, t2: int) -> bool:
     return bool(collision_driver.has_collision_fn(a, b))
 
 
+MJX_MAX_HULL_VERTICES = 64
+
+
+def _farthest_points(V: np.ndarray, k: int) -> np.ndarray:
+    """k of the points V (n, 3) by farthest-point sampling (deterministic)."""
+    idx = [int(np.argmax(np.linalg.norm(V - V.mean(0), axis=1)))]
+    dist = np.linalg.norm(V - V[idx[0]], axis=1)
+    for _ in range(k - 1):
+        idx.append(int(np.argmax(dist)))
+        dist = np.minimum(dist, np.linalg.norm(V - V[idx[-1]], axis=1))
+    return V[idx]
+
+
 def _cylinder_mesh(radius: float, half_height: float, n: int = 24):
     ang = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
     ring = np.stack([radius * np.cos(ang), radius * np.sin(ang)], axis=1)
@@ -252,6 +265,15 @@ def build_scene(
             g.type = new
             substitutions.append(f"{g.name or 'unnamed geom'}: {old} -> {gt(new).name}")
 
+    if obj_kind == "mesh" and for_mjx:
+        # MJX's convex collision cost (compile and run) grows with hull size: keep at
+        # most MJX_MAX_HULL_VERTICES per piece (farthest-point subset, re-hulled by MuJoCo).
+        reduced = [(_farthest_points(np.asarray(V, np.float64), MJX_MAX_HULL_VERTICES), None)
+                   if len(V) > MJX_MAX_HULL_VERTICES else (V, F) for V, F in pieces]
+        if any(F is None for _, F in reduced):
+            substitutions.append(
+                f"object mesh pieces reduced to <= {MJX_MAX_HULL_VERTICES} hull vertices")
+        pieces = reduced
     if obj_kind == "mesh":
         for i, (V, F) in enumerate(pieces):
             mname = f"object_piece{i}"
