@@ -71,6 +71,8 @@ def main():
                 best = min(best, time.perf_counter() - t0)
             row[f"{name}_run_s"] = best
             row[f"{name}_grasps_per_s"] = args.batch / best
+            print(f"K={K} {name}: compile {row[f'{name}_compile_s']:.1f} s, "
+                  f"run {best:.3f} s", flush=True)
         t0 = time.perf_counter()
         jaxgrasp.is_force_closure(p[: args.exact].astype(float),
                                   n[: args.exact].astype(float), 0.5)

@@ -374,7 +374,18 @@ def _batched(fun, points, normals, mu, gamma):
         mu.reshape(-1),
         gamma.reshape(-1),
     )
-    return jax.vmap(fun)(*flat).reshape(batch)
+    n = flat[0].shape[0]
+    if n <= _CHUNK:
+        return jax.vmap(fun)(*flat).reshape(batch)
+    # Large batches: vmap within chunks, loop over chunks. Measured on the 2-core CPU
+    # box (jax 0.10.2): one vmap over 4096 grasps of the gradient intermittently
+    # deadlocks in the XLA CPU runtime (all threads parked on a futex); chunks of 512
+    # never did, and cost nothing in throughput.
+    return jax.lax.map(lambda a: fun(*a), flat, batch_size=_CHUNK).reshape(batch)
+
+
+#: Grasps per vmapped chunk in :func:`_batched` (see the comment there).
+_CHUNK = 512
 
 
 @dataclasses.dataclass(frozen=True)
