@@ -440,7 +440,7 @@ def smooth_internal_margin(
 
     ``V ~ max_{sum_i f_in = 1} min_i lambda_min(P_i(f)) - kappa |G f|`` (see
     :func:`force_closure_metric`), computed on the central path of its log-barrier
-    problem with parameter ``eps``; accurate to ``nu eps / 2`` (``nu = 2K + 2``).
+    problem with parameter ``eps``: a lower bound within ``nu eps`` (``nu = 2K + 2``).
     """
     points, normals, mu, gamma, _ = _prepare(points, normals, mu, gamma, model)
     cfg = _Config(model, float(kappa), float(eps), 1.0, int(n_stages),
@@ -489,11 +489,14 @@ def force_closure_metric(
       (``log det`` of the 2x2 friction block is ``log((mu f_n - t)^2 - |f_t|^2)``) is
       solved by path following: eps from 1 down to ``eps`` in ``n_stages`` geometric
       stages of ``steps_per_stage`` damped Newton steps, then ``n_final`` more, all a
-      fixed, branch-free count. We return ``t - kappa s + nu eps / 2``: on the central
-      path the duality gap is exactly ``nu eps`` (nu the barrier parameter), so this is
-      within ``nu eps / 2`` of V*. (Returning the barrier *value* instead, as the
-      envelope theorem would favour, is biased by ``eps sum log(slack)``, about 1e-2
-      here, and this bias varies across grasps, spoiling the sign.)
+      fixed, branch-free count. We return ``t - kappa s`` at that strictly feasible
+      point: a certified lower bound of V*, within the central-path duality gap
+      ``nu eps`` (nu = 2K + 2 the barrier parameter; 1.4e-4 for K = 6). A lower bound,
+      not the gap's centre, because t* = 0 exactly is common (the best internal force
+      leaves a contact unloaded) and must come out negative: measured, the centre gave
+      ~0.5% false positives, eps = 1e-4 ~0.5% false negatives, eps = 1e-5 ~0.1% in all.
+      (Returning the barrier *value*, as the envelope theorem would favour, is biased by
+      ``eps sum log(slack)``, which varies across grasps and spoils the sign.)
     * ``q`` (:func:`onto_quality`) is a smooth lower bound of ``lambda_min(G G^T / K)``
       that is <= 0 when G is not onto. V alone cannot see ontoness: three collinear
       contacts squeezing have V > 0 but cannot resist a torque about their line.
