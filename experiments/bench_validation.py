@@ -33,6 +33,9 @@ import numpy as np
 
 CAN = "/work/shared/objects/ycb_005_tomato_soup_can.obj"
 HERE = os.path.dirname(os.path.abspath(__file__))
+_MENAGERIE = os.path.join(HERE, "..", "..", "shared", "menagerie")
+if os.path.isdir(_MENAGERIE):  # the local Menagerie copy (no download)
+    os.environ.setdefault("MENAGERIE_ROOT", os.path.abspath(_MENAGERIE))
 Q_CAN = np.array([np.cos(np.pi / 4), -np.sin(np.pi / 4), 0, 0])
 OPEN = np.r_[np.zeros(12), 0.3, 0, 0, 0]
 CLOSED = np.r_[[0, 1.6, 1.7, 1.6] * 3, 1.39, 1.16, 1.64, 1.7]
@@ -117,6 +120,7 @@ def main() -> None:
     ap.add_argument("--n-mjx", type=int, default=16, help="grasps for MJX (one chunk)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="skip the Menagerie compiles")
+    ap.add_argument("--skip-mjx", action="store_true", help="C backend only")
     ap.add_argument(
         "--child", nargs=3, metavar=("HAND", "N", "OBJ"), help=argparse.SUPPRESS
     )
@@ -161,7 +165,8 @@ def main() -> None:
         )
     res["noslip_0_vs_2_label_agreement"] = float(np.mean(labels[0] == labels[2]))
 
-    mj = _run_child(["--child", "allegro", str(a.n_mjx), CAN], timeout=1500)
+    mj = (dict(error="skipped (--skip-mjx)") if a.skip_mjx else
+          _run_child(["--child", "allegro", str(a.n_mjx), CAN], timeout=1500))
     if "error" not in mj:
         c_sub = labels[2][: a.n_mjx]
         agree = float(np.mean(np.asarray(mj["success"]) == c_sub))
@@ -184,7 +189,7 @@ def main() -> None:
 
     compiles = []
     hands = ["menagerie:wonik_allegro/right_hand", "menagerie:shadow_hand/right_hand"]
-    for hand in [] if a.quick else hands:
+    for hand in [] if a.quick or a.skip_mjx else hands:
         r = _run_child(["--child", hand, "0", CAN], timeout=600)
         compiles.append(
             dict(
