@@ -99,17 +99,29 @@ class GraspProblem:
     contact_model: str = field(default="point_friction", metadata=dict(static=True))
 
 
+def _runs(bodies: tuple[int, ...]) -> list[tuple[int, int, int]]:
+    """Maximal runs (start, stop, body) of equal consecutive body indices (static)."""
+    runs, start = [], 0
+    for i in range(1, len(bodies) + 1):
+        if i == len(bodies) or bodies[i] != bodies[start]:
+            runs.append((start, i, bodies[start]))
+            start = i
+    return runs
+
+
 def _points_world(T_bodies: jax.Array, bodies: tuple[int, ...], local: jax.Array) -> jax.Array:
-    """World coordinates of per-body local points: (..., nb, 4, 4), (M, 3) -> (..., M, 3)."""
-    idx = jnp.asarray(bodies, dtype=jnp.int32)
-    T = jnp.take(T_bodies, idx, axis=-3)  # (..., M, 4, 4)
-    return jnp.einsum("...mij,mj->...mi", T[..., :3, :3], local) + T[..., :3, 3]
+    """World coordinates of per-body local points: (..., nb, 4, 4), (M, 3) -> (..., M, 3).
 
-
-def _dirs_world(T_bodies: jax.Array, bodies: tuple[int, ...], local: jax.Array) -> jax.Array:
-    idx = jnp.asarray(bodies, dtype=jnp.int32)
-    T = jnp.take(T_bodies, idx, axis=-3)
-    return jnp.einsum("...mij,mj->...mi", T[..., :3, :3], local)
+    Static slices per run of points on the same body rather than a gather: the gradient
+    of a gather is a scatter-add, which made the energy's backward pass 5x its forward
+    pass on the CPU.
+    """
+    parts = []
+    for a, b, body in _runs(bodies):
+        T = T_bodies[..., body, :, :]  # (..., 4, 4)
+        parts.append(jnp.einsum("...ij,mj->...mi", T[..., :3, :3], local[a:b])
+                     + T[..., None, :3, 3])
+    return jnp.concatenate(parts, axis=-2)
 
 
 def energy_terms(
@@ -140,7 +152,9 @@ def energy_terms(
 
     # Contacts: world points of the chosen candidates, object normals there.
     cand_x = _points_world(T_bodies, problem.cand_body, problem.cand_points)  # (B, M, 3)
-    x_c = jnp.take_along_axis(cand_x, contact_idx[..., None], axis=-2)  # (B, K, 3)
+    # Selection as a one-hot product (its gradient is a product too, not a scatter).
+    onehot = jax.nn.one_hot(contact_idx, cand_x.shape[-2], dtype=cand_x.dtype)  # (B, K, M)
+    x_c = jnp.einsum("bkm,bmi->bki", onehot, cand_x)  # (B, K, 3)
     sdf_c, n_out = _geometry.object_sdf_and_normal(problem.obj, x_c)
     gamma = 0.02 if problem.contact_model == "soft_finger" else None
     metric = force_closure_metric(x_c, -n_out, problem.mu, model=problem.contact_model,

@@ -86,7 +86,7 @@ class SynthesisConfig:
     init_cone_deg: float = 25.0  # approach jitter around the surface normal
     init_joint_jitter: float = 0.15  # rad
     n_hand_points_per_geom: int = 12
-    n_object_points: int = 384
+    n_object_points: int = 384  # object-into-hand samples (192 let more pre-grasps penetrate)
     table_height: float | None = None
     weights: EnergyWeights = field(default_factory=EnergyWeights)
     # The inner barrier solve during optimization: fewer path-following stages than the

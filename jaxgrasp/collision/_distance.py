@@ -15,7 +15,16 @@ import numpy as np
 
 def _safe_norm(v: jax.Array, axis: int = -1) -> jax.Array:
     """|v| along axis with a finite (zero) gradient at v = 0 (double where)."""
-    n2 = jnp.sum(v * v, axis=axis)
+    if v.shape[axis] <= 4:
+        # Explicit adds: XLA's CPU backend lowers a reduction over a length-3 axis to a
+        # separate kernel that fusions cannot absorb (the hand SDF's backward pass was
+        # 8x its forward pass with jnp.sum here).
+        comps = [jnp.take(v, i, axis=axis) for i in range(v.shape[axis])]
+        n2 = comps[0] * comps[0]
+        for c in comps[1:]:
+            n2 = n2 + c * c
+    else:
+        n2 = jnp.sum(v * v, axis=axis)
     ok = n2 > jnp.finfo(v.dtype).tiny
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, n2, 1.0)), 0.0)
 

@@ -48,7 +48,7 @@ def _sdf_capsule_local(x: jax.Array, radius: jax.Array, half: jax.Array) -> jax.
 def _sdf_box_local(x: jax.Array, half: jax.Array) -> jax.Array:
     q = jnp.abs(x) - _bcast(half, x.shape)
     outside = _safe_norm(jnp.maximum(q, 0.0))
-    inside = jnp.minimum(jnp.max(q, axis=-1), 0.0)
+    inside = jnp.minimum(jnp.maximum(jnp.maximum(q[..., 0], q[..., 1]), q[..., 2]), 0.0)
     return outside + inside
 
 
@@ -73,6 +73,13 @@ def primitive_sdf(kind: str, size: Any, x_local: Any) -> jax.Array:
 # --------------------------------------------------------------------------------------
 # Batched evaluation
 # --------------------------------------------------------------------------------------
+
+
+def _take_static(x: jax.Array, idx: Any, axis: int) -> jax.Array:
+    """x[..., idx, ...] for static indices as stacked slices: a gather's gradient is a
+    scatter-add, several times slower than the slices' on the CPU."""
+    idx = [int(i) for i in np.asarray(idx).reshape(-1)]
+    return jnp.stack([jnp.take(x, i, axis=axis) for i in idx], axis=axis)
 
 
 def _check_geometry(geom: HandGeometry, T: jax.Array) -> None:
@@ -128,17 +135,17 @@ def hand_sdf(geom: HandGeometry, T_world_bodies: Any, points: Any) -> jax.Array:
     x = jnp.broadcast_to(x, (*batch, *x.shape[-2:]))
     parts = []
     if g.capsule_body:
-        Tc = jnp.einsum("...gij,gjk->...gik", T[..., np.asarray(g.capsule_body), :, :],
+        Tc = jnp.einsum("...gij,gjk->...gik", _take_static(T, g.capsule_body, -3),
                         g.capsule_T)
         xl = _local_points(Tc, x)
         parts.append(_sdf_capsule_local(xl, g.capsule_size[:, 0], g.capsule_size[:, 1]))
     if g.box_body:
-        Tb = jnp.einsum("...gij,gjk->...gik", T[..., np.asarray(g.box_body), :, :],
+        Tb = jnp.einsum("...gij,gjk->...gik", _take_static(T, g.box_body, -3),
                         g.box_T)
         xl = _local_points(Tb, x)
         parts.append(_sdf_box_local(xl, g.box_size))
     if g.sphere_body:
-        Ts = T[..., np.asarray(g.sphere_body), :, :]
+        Ts = _take_static(T, g.sphere_body, -3)
         c = jnp.einsum("...gij,gj->...gi", Ts[..., :3, :3], g.sphere_center) + Ts[..., :3, 3]
         rel = x[..., :, None, :] - c[..., None, :, :]
         parts.append(_sdf_sphere_local(rel, g.sphere_radius))
@@ -147,7 +154,7 @@ def hand_sdf(geom: HandGeometry, T_world_bodies: Any, points: Any) -> jax.Array:
 
 
 def _self_world(geom: HandGeometry, T: jax.Array) -> tuple[jax.Array, jax.Array]:
-    Tq = T[..., np.asarray(geom.self_body), :, :]  # (..., Nq, 4, 4)
+    Tq = _take_static(T, geom.self_body, -3)  # (..., Nq, 4, 4)
     R, t = Tq[..., :3, :3], Tq[..., :3, 3]
     A = jnp.einsum("...qij,qj->...qi", R, geom.self_a) + t
     B = jnp.einsum("...qij,qj->...qi", R, geom.self_b) + t
@@ -168,7 +175,8 @@ def self_distances(geom: HandGeometry, T_world_bodies: Any) -> jax.Array:
     A, B = _self_world(g, T)
     i = np.array([p[0] for p in g.self_pairs])
     j = np.array([p[1] for p in g.self_pairs])
-    dist = _segment_distance(A[..., i, :], B[..., i, :], A[..., j, :], B[..., j, :])
+    dist = _segment_distance(_take_static(A, i, -2), _take_static(B, i, -2),
+                             _take_static(A, j, -2), _take_static(B, j, -2))
     return dist - _bcast(g.self_radius[i] + g.self_radius[j], dist.shape)
 
 
