@@ -4,7 +4,28 @@ The public API is re-exported here from small private-by-convention modules. Imp
 jaxgrasp imports JAX and NumPy only: MuJoCo, MJX and trimesh load lazily where used.
 """
 
+import os as _os
 from importlib import metadata as _metadata
+
+
+def _default_xla_flags() -> None:
+    """Turn off XLA:CPU's YNNPACK fusions unless the user chose otherwise.
+
+    jaxlib 0.10.2's YNN fusion (slinky) is known to hang or crash on broadcast-multiply-
+    reduce graphs (jax-ml/jax#39257); here it also hung the MJX validation test
+    intermittently, and disabling it made the synthesis energy gradient 1.8x and the
+    kinematics ~1.5x faster. Takes effect if set before JAX creates its CPU backend
+    (importing jaxgrasp before the first JAX computation); set JAXGRASP_KEEP_XLA_FLAGS=1
+    to leave XLA_FLAGS alone.
+    """
+    if _os.environ.get("JAXGRASP_KEEP_XLA_FLAGS"):
+        return
+    flags = _os.environ.get("XLA_FLAGS", "")
+    if "ynn_fusion_type" not in flags:
+        _os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_experimental_ynn_fusion_type=").strip()
+
+
+_default_xla_flags()
 
 try:
     __version__ = _metadata.version("jaxgrasp")

@@ -6,6 +6,12 @@ results keep their dtype.
 
 import os
 
+# Before JAX creates its backend: the same XLA:CPU default as `import jaxgrasp` sets.
+if "ynn_fusion_type" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_experimental_ynn_fusion_type="
+    ).strip()
+
 import jax
 import numpy as np
 import pytest
