@@ -76,3 +76,14 @@ from .metrics import force_closure_metric as force_closure_metric
 from .metrics import smooth_internal_margin as smooth_internal_margin
 from .metrics import onto_quality as onto_quality
 from .metrics import dexgraspnet_fc_energy as dexgraspnet_fc_energy
+
+# --- heavier subpackages, imported on first use (MuJoCo, trimesh load lazily) ---
+_LAZY = ("geometry", "collision", "energy", "synthesis", "io", "validate", "viz", "cli", "ik", "dh")
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'jaxgrasp' has no attribute {name!r}")
