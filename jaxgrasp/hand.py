@@ -14,14 +14,15 @@ MuJoCo is imported lazily, inside the loaders only.
 
 from __future__ import annotations
 
-import dataclasses
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from ._util import static_field as _static
 
 __all__ = [
     "Actuator",
@@ -83,10 +84,6 @@ class Coupling:
     coef: tuple[float, ...]
 
 
-def _static(default: Any = dataclasses.MISSING) -> Any:
-    if default is dataclasses.MISSING:
-        return field(metadata=dict(static=True))
-    return field(default=default, metadata=dict(static=True))
 
 
 @jax.tree_util.register_dataclass

@@ -34,14 +34,15 @@ overlap at the reference configuration (design overlaps such as closed linkages;
 
 from __future__ import annotations
 
-import dataclasses
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from .._util import static_field as _static
 
 from ..hand import HandModel, HandSpecError, hand_from_mujoco, resolve_hand_spec
 from ._distance import _segment_distance
@@ -49,10 +50,6 @@ from ._distance import _segment_distance
 __all__ = ["HandGeometry", "hand_geometry"]
 
 
-def _static(default: Any = dataclasses.MISSING) -> Any:
-    if default is dataclasses.MISSING:
-        return field(metadata=dict(static=True))
-    return field(default=default, metadata=dict(static=True))
 
 
 @jax.tree_util.register_dataclass

@@ -27,10 +27,11 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 
 import jax.numpy as jnp
 import numpy as np
+
+from .._util import atomic_open
 
 __all__ = [
     "GRID_VERSION",
@@ -104,19 +105,8 @@ def build_grid(components, resolution: int, sdf_fns=None):
 def atomic_write_npz(path: str, **arrays) -> None:
     """``np.savez`` to ``path`` atomically (temporary file in the same folder, then
     ``os.replace``), so a concurrent reader never sees a partial file."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".npz")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "wb") as fh:
+        np.savez(fh, **arrays)
 
 
 def cached_grid(

@@ -4,11 +4,12 @@ convex pieces and OBJ export (NumPy)."""
 from __future__ import annotations
 
 import os
-import tempfile
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from .._util import atomic_open
 
 from . import _builtin, _grid, _mesh, _primitives
 from ._mesh import ObjectError
@@ -165,21 +166,10 @@ def export_mesh(obj: ObjectModel, path: str) -> str:
     """
     v, f = object_mesh(obj)
     path = os.path.abspath(os.fspath(path))
-    folder = os.path.dirname(path)
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".obj")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(f"# jaxgrasp object {obj.name} ({obj.source}), metres\n")
-            np.savetxt(fh, v, fmt="v %.9g %.9g %.9g")
-            np.savetxt(fh, f + 1, fmt="f %d %d %d")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "w") as fh:
+        fh.write(f"# jaxgrasp object {obj.name} ({obj.source}), metres\n")
+        np.savetxt(fh, v, fmt="v %.9g %.9g %.9g")
+        np.savetxt(fh, f + 1, fmt="f %d %d %d")
     return path
 
 
