@@ -31,7 +31,8 @@ import time
 
 import numpy as np
 
-CAN = "/work/shared/objects/ycb_005_tomato_soup_can.obj"
+CAN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "objects",
+                   "ycb_005_tomato_soup_can.obj")
 HERE = os.path.dirname(os.path.abspath(__file__))
 _MENAGERIE = os.path.join(HERE, "..", "..", "shared", "menagerie")
 if os.path.isdir(_MENAGERIE):  # the local Menagerie copy (no download)

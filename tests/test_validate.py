@@ -19,7 +19,8 @@ from jaxgrasp.validate import (
     validate_grasps,
 )
 
-CAN = "/work/shared/objects/ycb_005_tomato_soup_can.obj"
+CAN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "objects",
+                   "ycb_005_tomato_soup_can.obj")
 HAVE_CAN = os.path.isfile(CAN)
 BOX = "box:0.02,0.02,0.02"
 SPHERE = "sphere:0.02"
