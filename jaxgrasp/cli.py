@@ -18,6 +18,9 @@ DEFAULT_OBJECT = "bottle"
 
 
 def _add_synthesize(sub: Any) -> None:
+    from .synthesis import SynthesisConfig
+
+    d = SynthesisConfig()
     p = sub.add_parser(
         "synthesize",
         help="synthesize grasps of an object with a hand",
@@ -36,11 +39,12 @@ def _add_synthesize(sub: Any) -> None:
     p.add_argument("--scale", type=float, default=1.0, help="object scale (e.g. 0.001 for mm meshes)")
     p.add_argument("--num", type=int, default=96, help="number of candidates to optimize")
     p.add_argument("--seed", type=int, default=0, help="random seed (runs are deterministic)")
-    p.add_argument("--steps", type=int, default=None, help="optimizer steps (default: config)")
-    p.add_argument("--batch-size", type=int, default=None,
+    p.add_argument("--steps", type=int, default=d.steps, help="optimizer steps per candidate")
+    p.add_argument("--batch-size", type=int, default=d.batch_size,
                    help="candidates per compiled chunk (bounds memory)")
-    p.add_argument("--contacts", type=int, default=None, help="number of contacts K")
-    p.add_argument("--mu", type=float, default=None, help="friction coefficient for the metric")
+    p.add_argument("--contacts", type=int, default=None,
+                   help="number of contacts K; None (omitted) = one contact per finger")
+    p.add_argument("--mu", type=float, default=d.mu, help="friction coefficient for the metric")
     p.add_argument("--out", default="grasps.npz", help="output .npz (JSON sidecar beside it)")
     p.add_argument("--validate", choices=["auto", "mujoco", "mjx", "none"], default="auto",
                    help="physics validation backend (auto: MJX on an accelerator, MuJoCo C on CPU)")
