@@ -101,10 +101,9 @@ def _limit_weights(q, lower, upper, min_weight):
 def _solve_ik_jit(hand, targets, bodies, points_local, q0, T_world_root, method,
                   max_iters, tol, damping, rcond, max_step, nullspace_gain, q_center,
                   min_weight):
-    return _solve_ik(hand, targets, bodies, points_local, q0, T_world_root=T_world_root,
-                     method=method, max_iters=max_iters, tol=tol, damping=damping,
-                     rcond=rcond, max_step=max_step, nullspace_gain=nullspace_gain,
-                     q_center=q_center, min_weight=min_weight)
+    return _solve_ik(hand, targets, bodies, points_local, q0, T_world_root, method,
+                     max_iters, tol, damping, rcond, max_step, nullspace_gain, q_center,
+                     min_weight)
 
 
 def solve_ik(
@@ -156,24 +155,9 @@ def solve_ik(
                          float(nullspace_gain), q_center, float(min_weight))
 
 
-def _solve_ik(
-    hand: HandModel,
-    targets: jax.Array,
-    bodies: Sequence[int | str],
-    points_local: jax.Array,
-    q0: jax.Array | None = None,
-    *,
-    T_world_root: jax.Array | None = None,
-    method: str = "dls",
-    max_iters: int = 100,
-    tol: float = 1e-7,
-    damping: float = 1e-2,
-    rcond: float = 1e-6,
-    max_step: float = 0.3,
-    nullspace_gain: float = 0.1,
-    q_center: jax.Array | None = None,
-    min_weight: float = 0.05,
-) -> IKResult:
+def _solve_ik(hand, targets, bodies, points_local, q0, T_world_root, method, max_iters,
+              tol, damping, rcond, max_step, nullspace_gain, q_center, min_weight):
+    """The traced body of `solve_ik` (arguments as documented there, all given)."""
     if method not in ("dls", "pinv", "transpose"):
         raise ValueError(f"method must be 'dls', 'pinv' or 'transpose', got {method!r}")
     K = len(bodies)

@@ -387,6 +387,26 @@ def point_jacobian(
     return jnp.moveaxis(J, -1, 0).reshape(*batch, 6, hand.n_joints)
 
 
+def _points_pass(hand, q, bodies, points, T_world_root, local, with_poses):
+    """One forward pass: (poses or None, x_world (K, 3, B), J (K, 6, n, B)), batch."""
+    idx = [_static_index(hand, b, "body") for b in bodies]
+    K = len(idx)
+    pts = jnp.asarray(points)
+    if pts.ndim < 2 or pts.shape[-2:] != (K, 3):
+        raise ValueError(f"points must have shape (..., {K}, 3) for {K} bodies, got {pts.shape}")
+    batch, q2, T2, (x,), hand = _prepare(hand, q, T_world_root, [(pts, 2)])
+    chain = _Chain(hand, q2, T2)
+    F = chain.body_frames() if with_poses else None
+    if local:
+        Fk = (jnp.concatenate([F[b: b + 1] for b in idx], axis=0) if F is not None else
+              chain.frames_of(idx, jnp.stack([hand.T_root_body0[b] for b in idx])))
+        x = _rot(Fk, x) + Fk[:, :, 3, :]
+    J = chain.point_columns(idx, x)
+    X = jnp.moveaxis(x, -1, 0).reshape(*batch, K, 3)
+    J = jnp.moveaxis(J, -1, 0).reshape(*batch, K, 6, hand.n_joints)
+    return (None if F is None else _frames_to_matrices(F, batch)), X, J
+
+
 def contact_jacobians(
     hand: HandModel,
     q: jax.Array,
@@ -406,21 +426,7 @@ def contact_jacobians(
     Returns:
         (x_world (..., K, 3), J (..., K, 6, n_joints)).
     """
-    idx = [_static_index(hand, b, "body") for b in bodies]
-    K = len(idx)
-    pts = jnp.asarray(points)
-    if pts.ndim < 2 or pts.shape[-2:] != (K, 3):
-        raise ValueError(f"points must have shape (..., {K}, 3) for {K} bodies, got {pts.shape}")
-    batch, q2, T2, (x,), hand = _prepare(hand, q, T_world_root, [(pts, 2)])
-    chain = _Chain(hand, q2, T2)
-    xk = x  # (K, 3, B)
-    if local:
-        F = chain.frames_of(idx, jnp.stack([hand.T_root_body0[b] for b in idx]))
-        xk = _rot(F, x) + F[:, :, 3, :]
-    xs = xk
-    Js = chain.point_columns(idx, xk)
-    X = jnp.moveaxis(xs, -1, 0).reshape(*batch, K, 3)
-    J = jnp.moveaxis(Js, -1, 0).reshape(*batch, K, 6, hand.n_joints)
+    _, X, J = _points_pass(hand, q, bodies, points, T_world_root, local, with_poses=False)
     return X, J
 
 
@@ -441,23 +447,7 @@ def fk_and_jacobians(
     Returns:
         (T (..., n_bodies, 4, 4), x_world (..., K, 3), J (..., K, 6, n_joints)).
     """
-    idx = [_static_index(hand, b, "body") for b in bodies]
-    K = len(idx)
-    pts = jnp.asarray(points)
-    if pts.ndim < 2 or pts.shape[-2:] != (K, 3):
-        raise ValueError(f"points must have shape (..., {K}, 3) for {K} bodies, got {pts.shape}")
-    batch, q2, T2, (x,), hand = _prepare(hand, q, T_world_root, [(pts, 2)])
-    chain = _Chain(hand, q2, T2)
-    F = chain.body_frames()
-    if local:
-        Fk = jnp.concatenate([F[b: b + 1] for b in idx], axis=0)
-        x = _rot(Fk, x) + Fk[:, :, 3, :]
-    J = chain.point_columns(idx, x)
-    return (
-        _frames_to_matrices(F, batch),
-        jnp.moveaxis(x, -1, 0).reshape(*batch, K, 3),
-        jnp.moveaxis(J, -1, 0).reshape(*batch, K, 6, hand.n_joints),
-    )
+    return _points_pass(hand, q, bodies, points, T_world_root, local, with_poses=True)
 
 
 def spatial_jacobian(
