@@ -42,6 +42,7 @@ __all__ = [
     "SOLVER_TOL",
     "HULL_RTOL",
     "MAX_HULL_POINTS",
+    "internal_force",
     "internal_force_margin",
     "is_force_closure",
     "is_form_closure",
@@ -275,6 +276,11 @@ def _normal_selector(b: _Batch) -> np.ndarray:
 
 
 def _margin(b: _Batch, i: int) -> float:
+    return _margin_solution(b, i)[0]
+
+
+def _margin_solution(b: _Batch, i: int) -> tuple[float, np.ndarray]:
+    """(t*, the internal force attaining it (K*m,), nan where t* is not finite)."""
     n = b.K * b.m
     ncols = n + 1
     Geq = _row_basis(b.G[i])
@@ -287,10 +293,8 @@ def _margin(b: _Batch, i: int) -> float:
     c[n] = -1.0
     status, x, _ = _solve_conic(c, A_eq, b_eq, A_nn, np.zeros(len(A_nn)), A_soc)
     if status in _SOLVED:
-        return float(x[n])
-    if status in _INFEASIBLE:
-        return -np.inf
-    return np.nan
+        return float(x[n]), np.asarray(x[:n], float)
+    return (-np.inf if status in _INFEASIBLE else np.nan), np.full(n, np.nan)
 
 
 def internal_force_margin(
@@ -320,6 +324,33 @@ def internal_force_margin(
     """
     b = _Batch(points, normals, mu, model, gamma, char_length, center)
     return b.reshape([_margin(b, i) for i in range(b.N)])
+
+
+def internal_force(
+    points,
+    normals,
+    mu,
+    model="point_friction",
+    gamma=None,
+    char_length=None,
+    center=None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The most robust internal force (theory 2.2.5): the maximizer of
+    `internal_force_margin`.
+
+    ``f`` satisfies ``G f = 0`` (zero net wrench on the object), its normal components
+    sum to 1, and it lies as deep inside every friction cone as possible: the squeeze a
+    hand should apply, scaled to the grip force wanted.
+
+    Returns:
+      (f (..., K, m) in contact-frame coordinates (see `jaxgrasp.contact`), t* (...)).
+      Where no internal force with positive normal forces exists, f is nan and t* is
+      ``-inf``.
+    """
+    b = _Batch(points, normals, mu, model, gamma, char_length, center)
+    sols = [_margin_solution(b, i) for i in range(b.N)]
+    f = np.array([x for _, x in sols]).reshape(b.batch + (b.K, b.m))
+    return f, b.reshape([t for t, _ in sols])
 
 
 def is_force_closure(

@@ -1,5 +1,7 @@
 """Exact grasp analysis (jaxgrasp.analysis): closed forms, second methods, batching."""
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.optimize import linprog
@@ -104,6 +106,34 @@ def test_tripod_and_tetrahedron(rng):
     assert not A.is_form_closure(pt, nt)  # 4 < 7 contacts (Caratheodory)
     # one contact removed: 3 contacts on a tetrahedron do not squeeze
     assert not A.is_force_closure(pt[:3], nt[:3], 0.2)
+
+
+def test_internal_force_is_the_margin_maximizer(rng):
+    """The returned force balances (G f = 0), its normals sum to 1, every contact has at
+    least the margin t*, and t* equals internal_force_margin; the tripod's optimum is the
+    symmetric squeeze (1/3 along each normal, closed form)."""
+    from jaxgrasp import contact
+
+    p, n = _tripod()
+    p, n, c = _rotate(rng, p, n)
+    f, t = A.internal_force(p, n, 0.4, center=c)
+    np.testing.assert_allclose(t, A.internal_force_margin(p, n, 0.4, center=c), atol=1e-9)
+    np.testing.assert_allclose(t, 0.4 / 3, atol=SOLVER_ATOL)
+    G = np.asarray(jg.grasp_matrix(p, n, center=c))
+    assert np.abs(G @ f.reshape(-1)).max() < 1e-6
+    np.testing.assert_allclose(f[:, 2].sum(), 1.0, atol=1e-7)
+    margin = 0.4 * f[:, 2] - np.linalg.norm(f[:, :2], axis=-1)
+    assert margin.min() >= t - 1e-6
+    np.testing.assert_allclose(f[:, 2], 1 / 3, atol=1e-5)
+    # contact-frame coordinates: R f is the world force; it sums to zero
+    with jax.enable_x64(True):
+        R = np.asarray(contact.contact_rotations(jnp.asarray(n)))
+    assert np.abs(np.einsum("kij,kj->i", R, f)).max() < 1e-6
+    # batched == loop, and no internal force -> nan force, -inf margin
+    same = np.stack([n[0], n[0], n[0]])
+    fb, tb = A.internal_force(np.stack([p, p]), np.stack([n, same]), 0.4)
+    np.testing.assert_allclose(fb[0], A.internal_force(p, n, 0.4)[0], atol=1e-7)
+    assert tb[1] == -np.inf and np.isnan(fb[1]).all()
 
 
 def test_form_closure_cube_and_sphere(rng):
