@@ -348,6 +348,34 @@ def test_candidates_world_batched_and_user_candidates(tmp_path, rng):
         load_contact_candidates(bad, hand)
 
 
+def test_hand_core_points_measure_penetration():
+    """Cores are exact for capsules (and the middle of box faces, plus box edges at
+    radius 0): a plane pushed into a capsule link by d is seen as depth d."""
+    from jaxgrasp.collision import hand_core_points
+
+    hand, geom = _loaded("allegro")
+    cores = hand_core_points(geom, 0.006)
+    P, r = np.asarray(cores.points), np.asarray(cores.radius)
+    assert len(cores) == len(r) and r.min() >= 0 and (r > 0).any()
+    # every core ball lies inside its body's primitives: sdf(point) <= -radius + tol
+    for b in set(cores.body):
+        sel = np.array(cores.body) == b
+        assert (_isolated_body_sdf(geom, b, P[sel]) <= -r[sel] + 1e-9).all()
+    # a capsule link: the plane x = -(r - d) in the capsule frame cuts it d deep; the
+    # cores' depth max(r - sdf_plane) equals d to rounding
+    k = 0
+    Tc = np.asarray(geom.capsule_T[k], np.float64)
+    rad, half = np.asarray(geom.capsule_size[k], np.float64)
+    sel = np.array(cores.body) == geom.capsule_body[k]
+    local = (P[sel] - Tc[:3, 3]) @ Tc[:3, :3]
+    on_axis = np.linalg.norm(local[:, :2], axis=1) < 1e-9
+    for d in (0.0005, 0.002):
+        sdf_plane = local[on_axis, 0] + (rad - d)
+        np.testing.assert_allclose((r[sel][on_axis] - sdf_plane).max(), d, atol=1e-12)
+    with pytest.raises(ValueError, match="spacing"):
+        hand_core_points(geom, 0.0)
+
+
 def test_hand_surface_points():
     hand, geom = _loaded("allegro")
     s = hand_surface_points(geom, 8)

@@ -14,7 +14,9 @@ from ._candidates import load_contact_candidates as load_contact_candidates
 from ._candidates import save_contact_candidates as save_contact_candidates
 from ._geometry import HandGeometry as HandGeometry
 from ._geometry import hand_geometry as hand_geometry
+from ._samples import CoreSamples as CoreSamples
 from ._samples import SurfaceSamples as SurfaceSamples
+from ._samples import hand_core_points as hand_core_points
 from ._samples import hand_surface_points as hand_surface_points
 from ._samples import samples_world as candidates_world
 from ._samples import samples_world as samples_world
@@ -26,10 +28,12 @@ from ._sdf import self_penetration as self_penetration
 __all__ = [
     "ContactCandidates",
     "HandGeometry",
+    "CoreSamples",
     "SurfaceSamples",
     "candidates_world",
     "contact_candidates",
     "contact_candidates_from_arrays",
+    "hand_core_points",
     "hand_surface_points",
     "load_contact_candidates",
     "samples_world",

@@ -17,7 +17,7 @@ import numpy as np
 
 from ._geometry import HandGeometry
 
-__all__ = ["SurfaceSamples", "hand_surface_points", "samples_world"]
+__all__ = ["SurfaceSamples", "CoreSamples", "hand_surface_points", "hand_core_points", "samples_world"]
 
 
 @jax.tree_util.register_dataclass
@@ -216,3 +216,84 @@ def samples_world(samples: Any, T_world_bodies: Any) -> tuple[jax.Array, jax.Arr
     p = jnp.asarray(samples.points, T.dtype)
     n = jnp.asarray(samples.normals, T.dtype)
     return (jnp.einsum("...mij,mj->...mi", R, p) + t, jnp.einsum("...mij,mj->...mi", R, n))
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class CoreSamples:
+    """Swept-sphere cores of the hand's primitives: points with a radius each, in their
+    bodies' frames. The primitive is (approximately) the union of the balls
+    ``ball(points[i], radius[i])``, so its penetration depth into an object with signed
+    distance ``sdf`` is ``max_i relu(radius[i] - sdf(points[i]))``.
+
+    Exact for capsules (points along the axis) and spheres (the centre); a box of
+    half-sizes ``h`` is the rounded box of its core ``h - r`` (``r = min(h)``), i.e. exact
+    on the middle of its faces, short of the box by up to ``r (sqrt 2 - 1)`` at edges,
+    so points on the box's 12 edges (radius 0) are included too.
+
+    Attributes:
+        points: (C, 3) body-frame core points.
+        radius: (C,) ball radius of each point.
+        body: (C,) static body index of each point.
+    """
+
+    points: jax.Array
+    radius: jax.Array
+    body: tuple[int, ...] = field(metadata=dict(static=True))
+
+    def __len__(self) -> int:
+        return len(self.body)
+
+
+def _axis(half: float, spacing: float) -> np.ndarray:
+    if half <= 1e-9:
+        return np.zeros(1)
+    return np.linspace(-half, half, max(2, int(np.ceil(2 * half / spacing)) + 1))
+
+
+def hand_core_points(geom: HandGeometry, spacing: float = 0.006) -> CoreSamples:
+    """Core points (see `CoreSamples`) of every primitive, at most ``spacing`` apart.
+
+    Penetration measured at surface samples misses a link pressed between two samples
+    (an optimizer finds such gaps: 3-5 mm deep in physics with 12 samples per link);
+    measured at the cores, a flat or convex object face is seen wherever it is.
+    """
+    if not spacing > 0:
+        raise ValueError(f"spacing must be positive, got {spacing}")
+    pts, rad, body = [], [], []
+    for kind, b, T, size in _primitives(geom):
+        if kind == "sphere":
+            local, r = np.zeros((1, 3)), float(size[0])
+        elif kind == "capsule":
+            r = float(size[0])
+            z = _axis(float(size[1]), spacing)
+            local = np.stack([0 * z, 0 * z, z], -1)
+        else:
+            half = np.asarray(size, np.float64)
+            r = float(half.min())
+            core = half - r
+            g = np.meshgrid(*[_axis(float(c), spacing) for c in core], indexing="ij")
+            local = np.stack([x.ravel() for x in g], -1)
+            # The 12 edges (radius 0): where the rounded core falls short of the box.
+            edges = []
+            for k in range(3):
+                i, j = (k + 1) % 3, (k + 2) % 3
+                t = _axis(float(half[k]), spacing)
+                for si in (-1.0, 1.0):
+                    for sj in (-1.0, 1.0):
+                        e = np.zeros((len(t), 3))
+                        e[:, k], e[:, i], e[:, j] = t, si * half[i], sj * half[j]
+                        edges.append(e)
+            edges = np.unique(np.round(np.concatenate(edges), 12), axis=0)
+            pts.append(edges @ T[:3, :3].T + T[:3, 3])
+            rad.append(np.zeros(len(edges)))
+            body.extend([b] * len(edges))
+        pts.append(local @ T[:3, :3].T + T[:3, 3])
+        rad.append(np.full(len(local), r))
+        body.extend([b] * len(local))
+    if not pts:
+        return CoreSamples(points=jnp.zeros((0, 3)), radius=jnp.zeros((0,)), body=())
+    order = np.argsort(np.asarray(body), kind="stable")  # runs of equal bodies
+    P, Rr = np.concatenate(pts)[order], np.concatenate(rad)[order]
+    return CoreSamples(points=jnp.asarray(P), radius=jnp.asarray(Rr),
+                       body=tuple(int(body[i]) for i in order))
