@@ -557,3 +557,29 @@ def test_primitive_specs_parse(tmp_path):
 def test_import_does_not_load_trimesh():
     code = "import sys, jaxgrasp, jaxgrasp.geometry; sys.exit('trimesh' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_collision_object_is_the_hull():
+    """The physics shape of a mesh: its hull contains the mesh (sdf_hull <= sdf_mesh at
+    any point), matches trimesh's exact hull distance near the surface, and keeps the
+    source so that validation loads the same file; primitives pass through."""
+    import trimesh
+
+    geometry = G
+    path = shared("ycb_005_tomato_soup_can")
+    obj = geometry.load_object(path, sdf_resolution=32)
+    hull = geometry.collision_object(obj, "hull")
+    assert hull.source == obj.source and hull.mesh_hash != obj.mesh_hash
+    rng = np.random.default_rng(0)
+    lo, hi = np.asarray(obj.surface_points).min(0), np.asarray(obj.surface_points).max(0)
+    x = rng.uniform(lo - 0.01, hi + 0.01, (400, 3))
+    d_mesh = np.asarray(geometry.object_sdf(obj, jnp.asarray(x)))
+    d_hull = np.asarray(geometry.object_sdf(hull, jnp.asarray(x)))
+    assert (d_hull <= d_mesh + 2e-3).all()
+    exact = -trimesh.proximity.signed_distance(trimesh.load(path, force="mesh").convex_hull, x)
+    near = np.abs(exact) < 0.01
+    assert np.abs(d_hull - exact)[near].max() < 1.5e-3
+    sphere = geometry.load_object("sphere:0.03")
+    assert geometry.collision_object(sphere) is sphere
+    with pytest.raises(geometry.ObjectError, match="hull"):
+        geometry.collision_object(obj, "bogus")

@@ -41,6 +41,7 @@ from ._object import ObjectModel as ObjectModel
 from ._object import builtin_objects as builtin_objects
 from ._object import default_cache_dir as default_cache_dir
 from ._object import load_object as load_object
+from ._query import collision_object as collision_object
 from ._query import convex_pieces as convex_pieces
 from ._query import export_mesh as export_mesh
 from ._query import object_mesh as object_mesh
@@ -52,6 +53,7 @@ __all__ = [
     "ObjectError",
     "ObjectModel",
     "builtin_objects",
+    "collision_object",
     "convex_pieces",
     "default_cache_dir",
     "export_mesh",

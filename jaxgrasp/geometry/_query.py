@@ -267,3 +267,47 @@ def _coacd_pieces(obj, v, f, cache_dir, threshold):
         nf=np.array([len(pf) for _, pf in pieces]),
     )
     return pieces
+
+
+def collision_object(
+    obj: ObjectModel, method: str = "hull", *, cache_dir: str | None = None
+) -> ObjectModel:
+    """The object as physics collides it: the union of its `convex_pieces`.
+
+    MuJoCo collides a mesh geom through its convex hull (and DexGraspBench an object
+    through its convex decomposition), so a grasp optimized against the raw mesh can sink
+    into the hull (measured on the YCB soup can: the hull lies up to 6.5 mm outside the
+    mesh at the rims; grasps with 0 mm penetration on the mesh had 2-5 mm in physics).
+    Synthesizing against this model makes "no penetration" hold in the validation scene
+    built with the same ``method``.
+
+    Primitives and built-in meshes (whose pieces are their exact parts) are returned as
+    they are. The result keeps ``source``, ``scale`` and pose, so validation loads the
+    same file; its SDF grid and surface samples are those of the pieces (cached).
+    """
+    if obj.kind != "mesh" or obj.source.startswith("builtin:"):
+        return obj
+    from ._object import _load_mesh_model, default_cache_dir
+    from . import _mesh
+
+    v, f = _local_mesh(obj)
+    pieces = [_hull(np.asarray(v))] if method == "hull" else None
+    if pieces is None:
+        if method != "coacd":
+            raise ObjectError(
+                f"collision_object method must be 'hull' or 'coacd', got {method!r}"
+            )
+        pieces = _coacd_pieces(obj, v, f, cache_dir, 0.05)
+    cache = os.path.abspath(os.path.expanduser(cache_dir or default_cache_dir()))
+    h = _mesh.mesh_hash("collision", method, obj.mesh_hash)
+    return _load_mesh_model(
+        obj.name,
+        obj.source,
+        obj.scale,
+        [(np.asarray(pv, np.float64), np.asarray(pf, np.int64)) for pv, pf in pieces],
+        h,
+        np.asarray(obj.pose, np.float64),
+        int(obj.sdf_resolution or 64),
+        cache,
+        len(obj.surface_points),
+    )
