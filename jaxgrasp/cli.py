@@ -45,6 +45,10 @@ def _add_synthesize(sub: Any) -> None:
     p.add_argument("--contacts", type=int, default=None,
                    help="number of contacts K; None (omitted) = one contact per finger")
     p.add_argument("--mu", type=float, default=d.mu, help="friction coefficient for the metric")
+    p.add_argument("--collision", choices=["hull", "coacd", "mesh"], default="hull",
+                   help="object shape a mesh is optimized against and validated with: its "
+                        "convex hull (how MuJoCo collides a mesh), a CoACD decomposition "
+                        "(needs pip install coacd), or the raw mesh (validated as its hull)")
     p.add_argument("--out", default="grasps.npz", help="output .npz (JSON sidecar beside it)")
     p.add_argument("--validate", choices=["auto", "mujoco", "mjx", "none"], default="auto",
                    help="physics validation backend (auto: MJX on an accelerator, MuJoCo C on CPU)")
@@ -64,6 +68,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
                               batch_size=args.batch_size, n_contacts=args.contacts,
                               mu=args.mu).items() if v is not None
     }
+    overrides["object_collision"] = None if args.collision == "mesh" else args.collision
     config = SynthesisConfig(**overrides)
     t0 = time.time()
     obj = geometry.load_object(args.object, scale=args.scale)
@@ -98,7 +103,9 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         from . import validate
 
         t1 = time.time()
-        grasps = validate.validate_grasps(grasps, backend=backend, progress=not args.quiet)
+        grasps = validate.validate_grasps(
+            grasps, backend=backend, progress=not args.quiet,
+            convex_method="hull" if args.collision == "mesh" else args.collision)
         t_val = time.time() - t1
         ok = grasps.extras["valid/success"].astype(bool)
         rows.append((f"hold in physics ({backend})", int(ok.sum())))
@@ -173,7 +180,11 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
     grasps = io.load_grasps(args.file)
     t0 = time.time()
-    grasps = validate.validate_grasps(grasps, backend=args.backend, progress=not args.quiet)
+    # Validate with the collision shape the grasps were synthesized against.
+    settings = (grasps.meta or {}).get("settings") or {}
+    method = settings.get("object_collision") or "hull"
+    grasps = validate.validate_grasps(grasps, backend=args.backend, progress=not args.quiet,
+                                      convex_method=method)
     ok = grasps.extras["valid/success"].astype(bool)
     out = args.out or args.file
     io.save_grasps(out, grasps)

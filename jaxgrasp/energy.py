@@ -10,7 +10,9 @@ energy is the weighted sum of
   clipped above at ``fc_cap`` so that a grasp that already closes is not pushed to
   ever larger margins at the expense of the other terms;
 * ``distance``: sum of |signed distance| of the chosen contacts to the object surface;
-* ``pen_hand``: depth of hand surface samples inside the object (sum of relu(-sdf));
+* ``pen_hand``: depth of hand surface samples inside the object (sum of relu(-sdf)),
+  plus the penetration depth of the primitives' swept-sphere cores
+  (sum of relu(radius - sdf) at the core points);
 * ``pen_object``: depth of object surface samples inside the hand primitives;
 * ``self``: self-penetration of non-adjacent hand links;
 * ``limits``: joint-limit violation (zero after projection; reported for honesty);
@@ -45,12 +47,19 @@ class EnergyWeights:
 
     The scales: distances are in metres, so a contact 1 cm off the surface costs
     ``distance * 0.01``; the force-closure metric is dimensionless, O(0.1) for good
-    grasps. Penetration is weighted well above distance so that the optimizer prefers
-    touching to pushing in.
+    grasps. Distance is weighted above penetration per point, so contacts settle on the
+    surface or slightly (about 1 mm) into it rather than short of it; penetration is
+    summed over many core and surface points, so a link pushed in costs more than one
+    contact pulled short.
     """
 
-    fc: float = 10.0
-    distance: float = 100.0
+    # Raised with the distance weight (10 -> 100: allegro + mustard bottle held 23% -> 36%)
+    fc: float = 100.0
+    # Contacts pulled onto the surface harder than penetration pushes back: in physics a
+    # grasp whose contacts stop mm short is bumped out of the hand as the fingers arrive
+    # one by one (allegro + soup can, 64 candidates: distance 100 -> 1000 raised the hold
+    # rate from 45% to 66%).
+    distance: float = 1000.0
     pen_hand: float = 300.0
     pen_object: float = 300.0
     self: float = 100.0
@@ -74,12 +83,19 @@ class GraspProblem:
         cand_points, cand_normals: (M, 3) contact candidates in their bodies' frames
             (outward normals).
         hand_points: (P, 3) hand surface samples in their bodies' frames.
+        core_points, core_radius: (C, 3), (C,) swept-sphere cores of the hand's
+            primitives (`jaxgrasp.collision.CoreSamples`): penetration depth into the
+            object is ``relu(radius - sdf(point))`` wherever the object touches.
+        pen_margin: () clearance the hand-into-object term asks for: depths are
+            measured as if the hand were inflated by it (a grasp pressed exactly onto the
+            surface in the optimizer's geometry is pressed into it in physics).
         object_points: (S, 3) object surface samples (world = object frame).
         mu: friction coefficient used by the metric.
         contact_slots, contact_counts: contact k chooses among
             ``contact_slots[k, :contact_counts[k]]`` (its finger's candidates).
         table_height: z of an optional table plane (``-inf`` for none).
-        cand_body, hand_point_body: static body index per candidate / sample.
+        cand_body, hand_point_body, core_body: static body index per candidate /
+            sample / core point.
         contact_model: metric contact model (static).
     """
 
@@ -90,12 +106,16 @@ class GraspProblem:
     cand_normals: jax.Array
     hand_points: jax.Array
     object_points: jax.Array
+    core_points: jax.Array
+    core_radius: jax.Array
+    pen_margin: jax.Array
     mu: jax.Array
     table_height: jax.Array
     contact_slots: jax.Array  # (K, W) candidate indices each contact may take
     contact_counts: jax.Array  # (K,) how many of each row are distinct
     cand_body: tuple[int, ...] = field(metadata=dict(static=True))
     hand_point_body: tuple[int, ...] = field(metadata=dict(static=True))
+    core_body: tuple[int, ...] = field(metadata=dict(static=True))
     contact_model: str = field(default="point_friction", metadata=dict(static=True))
 
 
@@ -165,7 +185,10 @@ def energy_terms(
     # Hand into object.
     hx = _points_world(T_bodies, problem.hand_point_body, problem.hand_points)  # (B, P, 3)
     sdf_h = _geometry.object_sdf(problem.obj, hx)
-    e_pen_h = jnp.sum(jax.nn.relu(-sdf_h), axis=-1)
+    cx = _points_world(T_bodies, problem.core_body, problem.core_points)  # (B, C, 3)
+    depth_core = problem.core_radius[None] - _geometry.object_sdf(problem.obj, cx)
+    e_pen_h = (jnp.sum(jax.nn.relu(problem.pen_margin - sdf_h), axis=-1)
+               + jnp.sum(jax.nn.relu(depth_core + problem.pen_margin), axis=-1))
 
     # Object into hand.
     B = q.shape[0]

@@ -44,7 +44,7 @@ import optax
 from . import collision as _collision
 from . import geometry as _geometry
 from . import lie
-from .energy import TERMS, EnergyWeights, GraspProblem, energy_terms, total_energy
+from .energy import TERMS, EnergyWeights, GraspProblem, _points_world, energy_terms, total_energy
 from .hand import HandModel, load_hand
 from .kinematics import contact_jacobians, forward_kinematics
 
@@ -75,9 +75,12 @@ class SynthesisConfig:
     # None: point contacts with friction, or soft fingers when there are < 3 contacts
     # (two point contacts can never resist a torque about the line between them).
     contact_model: str | None = None
-    lr_translation: float = 2e-3  # metres per step (Adam's step scale)
-    lr_rotation: float = 2e-2  # radians per step
-    lr_joints: float = 3e-2  # radians per step
+    # Adam's step scales (metres / radians per step). Halving them left most candidates
+    # with contacts mm off the surface after 300 steps (allegro + soup can: 20% vs 27%
+    # status ok, 36% vs 45% held in physics).
+    lr_translation: float = 4e-3
+    lr_rotation: float = 4e-2
+    lr_joints: float = 6e-2
     lr_decay: float = 0.1  # learning rate at the last step / at the first
     switch_prob: float = 0.1
     temperature: float = 0.5
@@ -86,6 +89,17 @@ class SynthesisConfig:
     init_cone_deg: float = 25.0  # approach jitter around the surface normal
     init_joint_jitter: float = 0.15  # rad
     n_hand_points_per_geom: int = 12
+    # Core points of the hand primitives (capsule axes, box cores), at most this far
+    # apart: penetration is measured there (see `jaxgrasp.collision.CoreSamples`).
+    core_spacing: float = 0.006
+    # Clearance asked of the hand in the penetration terms (negative: depth tolerated).
+    # 0: a clearance also keeps each contact's own link off the surface (1 mm held
+    # fewer grasps in physics).
+    penetration_margin: float = 0.0
+    # Mesh objects are optimized against the shape physics collides with: "hull" (how
+    # MuJoCo collides a mesh geom; the validation default) or "coacd" (convex
+    # decomposition, needs the coacd package); None: the raw mesh.
+    object_collision: str | None = "hull"
     n_object_points: int = 384  # object-into-hand samples (192 let more pre-grasps penetrate)
     table_height: float | None = None
     weights: EnergyWeights = field(default_factory=EnergyWeights)
@@ -138,9 +152,12 @@ def build_problem(
         (problem, info): info holds the canonical posture and the hand's approach frame.
     """
     hand = hand_spec if isinstance(hand_spec, HandModel) else load_hand(hand_spec)
+    if config.object_collision is not None:
+        obj = _geometry.collision_object(obj, config.object_collision)
     geom = _collision.hand_geometry(hand_spec if isinstance(hand_spec, str) else hand.source, hand)
     cands = _collision.contact_candidates(geom, hand)
     hs = _collision.hand_surface_points(geom, config.n_hand_points_per_geom)
+    cores = _collision.hand_core_points(geom, config.core_spacing)
     op, _ = _geometry.sample_surface(obj, config.n_object_points, seed=config.seed)
     K = config.n_contacts
     fingers = sorted({f for f in cands.finger if f >= 0})
@@ -163,10 +180,14 @@ def build_problem(
         cand_normals=jnp.asarray(cands.normals),
         hand_points=jnp.asarray(hs.points),
         object_points=jnp.asarray(op),
+        core_points=jnp.asarray(cores.points),
+        core_radius=jnp.asarray(cores.radius),
+        pen_margin=jnp.asarray(config.penetration_margin),
         mu=jnp.asarray(config.mu),
         table_height=jnp.asarray(-jnp.inf if config.table_height is None else config.table_height),
         cand_body=tuple(int(b) for b in cands.body),
         hand_point_body=tuple(int(b) for b in hs.body),
+        core_body=cores.body,
         contact_model=model,
         contact_slots=jnp.asarray(slots),
         contact_counts=jnp.asarray(counts),
@@ -398,9 +419,17 @@ def _final_terms(problem, state: GraspBatch, config: SynthesisConfig):
         problem.hand_points,
     ) + jnp.take(T_bodies, jnp.asarray(problem.hand_point_body, jnp.int32), axis=1)[..., :3, 3]
     pen_h = jnp.max(jax.nn.relu(-_geometry.object_sdf(problem.obj, hx)), axis=-1)
+    cx = _points_world(T_bodies, problem.core_body, problem.core_points)
+    pen_c = jnp.max(jax.nn.relu(problem.core_radius[None] - _geometry.object_sdf(problem.obj, cx)),
+                    axis=-1, initial=0.0)
+    # The reported penetration uses all of the object's stored surface samples (2048 by
+    # default), not only the optimizer's subset: the optimizer can hide links between
+    # the points it sees.
+    dense = problem.obj.surface_points
     d_o = _collision.hand_sdf(problem.geom, T_bodies,
-                              jnp.broadcast_to(problem.object_points, (idx.shape[0], *problem.object_points.shape)))
+                              jnp.broadcast_to(dense, (idx.shape[0], *dense.shape)))
     pen_o = jnp.max(jax.nn.relu(-d_o), axis=-1)
+    pen_h = jnp.maximum(pen_h, pen_c)
     return terms, x, -n_out, jnp.maximum(pen_h, pen_o)
 
 
@@ -419,6 +448,32 @@ def _joint_gains(hand: HandModel) -> np.ndarray:
     return np.where(kp > 0, kp, 1.0)
 
 
+def _squeeze_forces(problem, x, n_in, config) -> np.ndarray:
+    """(B, K, 3) world contact forces of the squeeze: the most robust internal force
+    (`analysis.internal_force`: zero net wrench, deepest in the friction cones) scaled to
+    a mean normal force of ``config.squeeze_force``; plain normal forces where the
+    contacts admit no internal force.
+
+    Pressing every contact along its normal with the same force leaves a net force on
+    the object wherever the normals do not cancel: measured, the free 0.1 kg object was
+    pushed out of the hand during the squeeze in most failed validations.
+    """
+    from . import analysis, contact
+
+    model = problem.contact_model
+    gamma = _TORSION if model == "soft_finger" else None
+    f, t = analysis.internal_force(x, n_in, config.mu, model=model, gamma=gamma)
+    K = x.shape[1]
+    with jax.enable_x64(True):
+        R = np.asarray(contact.contact_rotations(jnp.asarray(n_in, jnp.float64)))  # (B, K, 3, 3)
+    m = f.shape[-1]
+    f3 = f[..., :3] if m >= 3 else np.concatenate([np.zeros(f.shape[:-1] + (2,)), f], -1)
+    fw = np.einsum("bkij,bkj->bki", R, f3) * (K * config.squeeze_force)
+    plain = config.squeeze_force * np.asarray(n_in)
+    ok = np.isfinite(t) & (t > 0) & np.all(np.isfinite(fw), axis=(-1, -2))
+    return np.where(ok[:, None, None], fw, plain)
+
+
 def _pregrasp_and_squeeze(problem, state, x, n_in, config):
     hand = problem.hand
     bodies = np.asarray(problem.cand_body)[np.asarray(state.contact_idx)]  # (B, K)
@@ -429,13 +484,14 @@ def _pregrasp_and_squeeze(problem, state, x, n_in, config):
     q_sq = np.empty_like(q)
     kp = _joint_gains(hand)
     lower, upper = np.asarray(hand.joint_lower), np.asarray(hand.joint_upper)
+    f_sq = _squeeze_forces(problem, np.asarray(x, np.float64), np.asarray(n_in, np.float64), config)
     for b in range(B):  # small per-grasp linear algebra; the Jacobians share one call
         _, J = contact_jacobians(hand, q[b], tuple(int(i) for i in bodies[b]), x[b], T[b])
         Jl = np.asarray(J)[:, :3, :]  # (K, 3, n)
         A = np.einsum("ki,kin->kn", n_in[b], Jl)  # normal rows: d(normal motion)/dq
         dq_open = np.linalg.pinv(A) @ (-config.pregrasp_distance * np.ones(K))
         q_pre[b] = np.clip(q[b] + dq_open, lower, upper)
-        tau = np.einsum("kin,ki->n", Jl, config.squeeze_force * n_in[b])
+        tau = np.einsum("kin,ki->n", Jl, f_sq[b])
         q_sq[b] = np.clip(q[b] + tau / kp, lower, upper)
     return q_pre, q_sq
 
