@@ -268,7 +268,7 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
         "load_avg": _load(),
     }
     row["valid"] = None
-    if validate and n_ok:
+    if validate:
         from jaxgrasp.validate import validate_grasps
 
         extras = {k: v for k, v in res.items() if isinstance(v, np.ndarray)
@@ -277,16 +277,18 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
                          obj_path=os.path.abspath(obj_spec) if os.path.isfile(obj_spec) else obj_spec,
                          obj_scale=1.0, obj_pose=[0, 0, 0, 1, 0, 0, 0],
                          pregrasp_qpos=res["pregrasp_qpos"], grasp_qpos=res["grasp_qpos"],
-                         squeeze_qpos=res["squeeze_qpos"], extras=extras).select(ok)
+                         squeeze_qpos=res["squeeze_qpos"], extras=extras)
+        # Every raw candidate is validated (issue 5's success rate "before filtering");
+        # the per-minute rates count only status-ok grasps that also hold.
         t1 = time.perf_counter()
         v = validate_grasps(gs, backend="mujoco", workers=workers, progress=False)
         t_val = time.perf_counter() - t1
-        n_valid = int(v.extras["valid/success"].astype(bool).sum())
-        row.update(valid=n_valid, validate_s=t_val,
+        held = v.extras["valid/success"].astype(bool)
+        n_valid = int((held & ok).sum())
+        row.update(valid=n_valid, validate_s=t_val, raw_success_rate=float(held.mean()),
+                   success_rate_status_ok=float(held[ok].mean()) if n_ok else float("nan"),
                    valid_per_min=60 * n_valid / (wall + t_val),
                    valid_per_min_steady=60 * n_valid / (wall_steady + t_val))
-    elif validate:
-        row.update(valid=0, validate_s=0.0, valid_per_min=0.0, valid_per_min_steady=0.0)
     return row
 
 
@@ -318,8 +320,8 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
             "valid = holds in MuJoCo",
             f"{'hand':<9}{'object':<26}{'N':>5}{'steps':>6}{'FC':>5}{'ok':>5}{'valid':>6}"
             f"{'wall s':>8}{'1-time s':>9}{'ok/min':>8}{'ok/min*':>8}{'valid/min*':>11}"
-            f"{'H bits':>7}{'PCA1':>6}",
-            "-" * 119,
+            f"{'H bits':>7}{'PCA1':>6}{'held raw':>9}{'held|ok':>8}",
+            "-" * 136,
         ]
         for r in e2e:
             lines.append(
@@ -328,9 +330,13 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
                 f"{r['wall_s']:>8.0f}{r['build_s'] + r['compile_est_s']:>9.0f}"
                 f"{r['ok_per_min']:>8.1f}{r['ok_per_min_steady']:>8.1f}"
                 f"{_fmt(r.get('valid_per_min_steady'), '.1f'):>11}"
-                f"{_fmt(r['joint_entropy_bits'], '.2f'):>7}{_fmt(r['pca1_ratio'], '.2f'):>6}")
+                f"{_fmt(r['joint_entropy_bits'], '.2f'):>7}{_fmt(r['pca1_ratio'], '.2f'):>6}"
+                f"{_fmt(r.get('raw_success_rate'), '.0%'):>9}"
+                f"{_fmt(r.get('success_rate_status_ok'), '.0%'):>8}")
         lines += [
-            "-" * 119,
+            "-" * 136,
+            "held raw: share of all candidates (before any filtering) that hold in MuJoCo "
+            "(issue 5's success rate); held|ok: share of the ok ones.",
             "* steady state: without the one-time costs (problem build + first-block compile);",
             "  valid/min includes the validation time. H: mean joint-angle entropy over the ok",
             f"  grasps ({e2e[0]['joint_entropy_max_bits']:.2f} bits max); PCA1: explained-variance "
