@@ -285,7 +285,9 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
         t_val = time.perf_counter() - t1
         held = v.extras["valid/success"].astype(bool)
         n_valid = int((held & ok).sum())
+        pen_ok = v.extras["valid/penetration_depth"] < 1e-3
         row.update(valid=n_valid, validate_s=t_val, raw_success_rate=float(held.mean()),
+                   raw_success_rate_pen_lt_1mm=float((held & pen_ok).mean()),
                    success_rate_status_ok=float(held[ok].mean()) if n_ok else float("nan"),
                    valid_per_min=60 * n_valid / (wall + t_val),
                    valid_per_min_steady=60 * n_valid / (wall_steady + t_val))
@@ -320,8 +322,8 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
             "valid = holds in MuJoCo",
             f"{'hand':<9}{'object':<26}{'N':>5}{'steps':>6}{'FC':>5}{'ok':>5}{'valid':>6}"
             f"{'wall s':>8}{'1-time s':>9}{'ok/min':>8}{'ok/min*':>8}{'valid/min*':>11}"
-            f"{'H bits':>7}{'PCA1':>6}{'held raw':>9}{'held|ok':>8}",
-            "-" * 136,
+            f"{'H bits':>7}{'PCA1':>6}{'held raw':>9}{'<1mm':>6}{'held|ok':>8}",
+            "-" * 142,
         ]
         for r in e2e:
             lines.append(
@@ -332,11 +334,13 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
                 f"{_fmt(r.get('valid_per_min_steady'), '.1f'):>11}"
                 f"{_fmt(r['joint_entropy_bits'], '.2f'):>7}{_fmt(r['pca1_ratio'], '.2f'):>6}"
                 f"{_fmt(r.get('raw_success_rate'), '.0%'):>9}"
+                f"{_fmt(r.get('raw_success_rate_pen_lt_1mm'), '.0%'):>6}"
                 f"{_fmt(r.get('success_rate_status_ok'), '.0%'):>8}")
         lines += [
-            "-" * 136,
+            "-" * 142,
             "held raw: share of all candidates (before any filtering) that hold in MuJoCo "
-            "(issue 5's success rate); held|ok: share of the ok ones.",
+            "(issue 5's success rate); <1mm: held and MuJoCo's penetration at the grasp "
+            "< 1 mm; held|ok: share of the ok ones.",
             "* steady state: without the one-time costs (problem build + first-block compile);",
             "  valid/min includes the validation time. H: mean joint-angle entropy over the ok",
             f"  grasps ({e2e[0]['joint_entropy_max_bits']:.2f} bits max); PCA1: explained-variance "
