@@ -21,9 +21,14 @@ Choices (documented defaults; nothing is tuned per hand or per object):
   DexGraspNet).
 * Pre-grasp: fingers opened so that every contact moves ``pregrasp_distance`` back along
   the object normal (least-squares joint step through the contact Jacobian). Squeeze:
-  the joint offset at which the hand's position servos press each contact with
-  ``squeeze_force`` newtons into the object, ``dq = K_p^-1 J^T f`` (per-joint gains from
-  the hand's actuators).
+  the joint offset at which the hand's position servos apply the most robust internal
+  force (`jaxgrasp.analysis.internal_force`: zero net wrench on the object) with a mean
+  normal force of ``squeeze_force`` newtons, ``dq = K_p^-1 J^T f`` (per-joint gains from
+  the hand's actuators); plain normal forces where no internal force exists.
+* Physics-consistent geometry: a mesh object is optimized against the shape the
+  validation collides with (``object_collision``, its hull by default), and penetration
+  is measured at the hand primitives' cores and edges (`jaxgrasp.collision.CoreSamples`);
+  the reported ``max_penetration`` also checks all of the object's stored samples.
 """
 
 from __future__ import annotations
