@@ -322,8 +322,7 @@ def internal_force_margin(
     Returns:
       float (...).
     """
-    b = _Batch(points, normals, mu, model, gamma, char_length, center)
-    return b.reshape([_margin(b, i) for i in range(b.N)])
+    return internal_force(points, normals, mu, model, gamma, char_length, center)[1]
 
 
 def internal_force(

@@ -251,16 +251,7 @@ def test_bad_inputs_give_clear_errors():
     missing = GraspSet(**{**gs.__dict__, "obj_path": np.array(["/nope/mesh.obj"])})
     with pytest.raises((FileNotFoundError, ValueError), match="mesh.obj"):
         validate_grasps(missing)
-    wide = GraspSet(
-        hand="allegro",
-        joint_names=gs.joint_names,
-        obj_path=BOX,
-        obj_scale=1.0,
-        obj_pose=gs.obj_pose,
-        pregrasp_qpos=gs.pregrasp_qpos,
-        grasp_qpos=gs.grasp_qpos,
-        squeeze_qpos=gs.squeeze_qpos,
-    )
+    wide = GraspSet(**{**bad.__dict__, "hand": "allegro"})
     with pytest.raises(ValueError, match="16 joints"):
         validate_grasps(wide)
 
