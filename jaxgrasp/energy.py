@@ -187,9 +187,12 @@ def energy_terms(
 
     # Hand into object.
     hx = _points_world(T_bodies, problem.hand_point_body, problem.hand_points)  # (B, P, 3)
-    sdf_h = _geometry.object_sdf(problem.obj, hx)
+    # Trilinear for the ~1,700 penetration samples per candidate: 8 taps instead of 64
+    # (the tricubic query was over half the energy's cost); contacts stay tricubic.
+    sdf_h = _geometry.object_sdf(problem.obj, hx, interpolation="linear")
     cx = _points_world(T_bodies, problem.core_body, problem.core_points)  # (B, C, 3)
-    depth_core = problem.core_radius[None] - _geometry.object_sdf(problem.obj, cx)
+    sdf_core = _geometry.object_sdf(problem.obj, cx, interpolation="linear")
+    depth_core = problem.core_radius[None] - sdf_core
     e_pen_h = (jnp.sum(jax.nn.relu(problem.pen_margin - sdf_h), axis=-1)
                + jnp.sum(jax.nn.relu(depth_core + problem.pen_margin), axis=-1))
 

@@ -175,6 +175,39 @@ def test_hand_sdf_batched_equals_loop(rng):
     assert self_penetration(geom, T).shape == (2, 3)
 
 
+# The Shadow hand has all three primitive kinds (capsules, boxes, spheres).
+@pytest.mark.parametrize("spec", ["allegro", "parallel_jaw", MENAGERIE[1]])
+def test_hand_sdf_derivative_is_the_nearest_primitives(spec, rng):
+    """hand_sdf's custom JVP (only the nearest primitive's derivative) equals autodiff of
+    the plain minimum over primitives, forward and reverse, in the joints and points."""
+    from jaxgrasp.collision import _sdf
+
+    _needs(spec)
+    hand, geom = _loaded(spec)
+    q = jnp.asarray(_q_random(hand, rng, 1)[0])
+    pts = jnp.asarray(rng.uniform(-0.12, 0.2, (120, 3)))
+
+    def f(q, p):
+        return hand_sdf(geom, forward_kinematics(hand, q), p)
+
+    def plain(Rt, x, h, r):
+        xl = _sdf._local_points(Rt, x)
+        d = _sdf._rounded_box_local(xl, _sdf._bcast(h, xl.shape), _sdf._bcast(r, xl.shape[:-1]))
+        return jnp.min(d, axis=-1)
+
+    got = (f(q, pts), jax.jacrev(f)(q, pts), jax.jacfwd(f)(q, pts),
+           jax.grad(lambda p: f(q, p).sum())(pts))
+    orig = _sdf._union_sdf
+    try:
+        _sdf._union_sdf = plain
+        want = (f(q, pts), jax.jacrev(f)(q, pts), jax.jacrev(f)(q, pts),
+                jax.grad(lambda p: f(q, p).sum())(pts))
+    finally:
+        _sdf._union_sdf = orig
+    for a, b, what in zip(got, want, ("value", "jacrev", "jacfwd", "d/dpoints")):
+        np.testing.assert_allclose(a, b, atol=1e-12, err_msg=what)
+
+
 def test_gradients_finite_at_singular_points():
     hand, geom = _loaded("allegro")
     q = jnp.asarray(_q_mid(hand))

@@ -302,6 +302,73 @@ def test_grid_sdf_accuracy_vs_trimesh(duck, rng):
     assert err.max() < 0.6 * h, f"max error {err.max():.3g} m for h = {h:.3g} m"
 
 
+def _plain_cubic(obj):
+    """The tricubic value by plain autodiff (no custom derivative): the reference."""
+    return lambda p: _grid.grid_sdf_and_grad(obj.grid, obj.grid_origin, obj.grid_spacing, p)[0]
+
+
+def test_value_only_query_has_the_autodiff_derivatives(duck, rng):
+    """`object_sdf` on a mesh takes the value-only path (`_grid.grid_sdf`, custom JVP):
+    value, gradient, Hessian and the derivative in the grid samples and origin equal
+    plain autodiff of the same interpolation; inside and outside the grid box."""
+    p = jnp.asarray(np.concatenate([rng.uniform(-0.06, 0.06, (40, 3)),
+                                    rng.uniform(-0.4, 0.4, (8, 3))]))
+    ref = _plain_cubic(duck)
+    np.testing.assert_allclose(G.object_sdf(duck, p), ref(p), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(G.object_sdf(duck, p), G.object_sdf_and_normal(duck, p)[0],
+                               rtol=0, atol=1e-15)
+    g = jax.grad(lambda x: G.object_sdf(duck, x).sum())(p)
+    np.testing.assert_allclose(g, jax.grad(lambda x: ref(x).sum())(p), atol=1e-12)
+    hess = jax.vmap(jax.hessian(lambda x: G.object_sdf(duck, x)))(p[:6])
+    np.testing.assert_allclose(hess, jax.vmap(jax.hessian(ref))(p[:6]), atol=1e-9)
+    jf = jax.vmap(jax.jacfwd(lambda x: G.object_sdf(duck, x)))(p[:6])
+    np.testing.assert_allclose(jf, g[:6], atol=1e-12)
+    grid = jnp.asarray(duck.grid, jnp.float64)
+    o, h = jnp.asarray(duck.grid_origin), duck.grid_spacing
+    for argnum, x0 in ((0, grid), (1, o)):
+        def fast(a, argnum=argnum):
+            args = [grid, o, h, p]
+            args[argnum] = a
+            return _grid.grid_sdf(*args).sum()
+
+        def slow(a, argnum=argnum):
+            args = [grid, o, h, p]
+            args[argnum] = a
+            return _grid.grid_sdf_and_grad(*args)[0].sum()
+
+        np.testing.assert_allclose(jax.grad(fast)(x0), jax.grad(slow)(x0), atol=1e-11)
+
+
+def test_linear_interpolation_exact_on_linear_fields_and_close_to_cubic(duck, rng):
+    """Trilinear and tricubic both reproduce a linear field exactly (the distance field
+    along a normal); near pb_duck's surface they differ within the accuracy bounds of
+    `test_grid_sdf_accuracy_vs_trimesh` (mean 0.05 h, max 0.6 h; measured at 32^3:
+    median 0.027 h)."""
+    a, b = np.array([0.3, -0.5, 0.8]), 0.01
+    shape = duck.grid.shape
+    idx = np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), -1)
+    x = np.asarray(duck.grid_origin) + float(duck.grid_spacing) * idx
+    field = x @ a + b
+    p = rng.uniform(-0.03, 0.03, (50, 3))
+    for fn in (_grid.grid_sdf, _grid.grid_sdf_linear):
+        v = fn(field, duck.grid_origin, duck.grid_spacing, jnp.asarray(p))
+        np.testing.assert_allclose(v, p @ a + b, atol=1e-12)
+        g = jax.vmap(jax.grad(lambda y, fn=fn: fn(field, duck.grid_origin,
+                                                   duck.grid_spacing, y)))(jnp.asarray(p))
+        np.testing.assert_allclose(g, np.broadcast_to(a, g.shape), atol=1e-9)
+    pts, nrm = G.sample_surface(duck, 300, seed=2)
+    q = pts + nrm * rng.uniform(-0.005, 0.005, (len(pts), 1))
+    lin = np.asarray(G.object_sdf(duck, q, interpolation="linear"))
+    cub = np.asarray(G.object_sdf(duck, q))
+    h = float(duck.grid_spacing)
+    assert np.abs(lin - cub).mean() < 0.05 * h and np.abs(lin - cub).max() < 0.6 * h
+    far = jnp.asarray([[0.5, 0.0, 0.0], [0.0, 0.0, -3.0]])  # outside the box: same rule
+    np.testing.assert_allclose(G.object_sdf(duck, far, interpolation="linear"),
+                               G.object_sdf(duck, far), rtol=1e-3)
+    with pytest.raises(ValueError, match="interpolation"):
+        G.object_sdf(duck, far, interpolation="quintic")
+
+
 def test_outside_grid_is_finite_and_points_away(duck):
     far = jnp.asarray([[0.5, 0.0, 0.0], [-0.3, 0.4, -0.2], [0.0, 0.0, 3.0]])
     d, n = G.object_sdf_and_normal(duck, far)

@@ -133,24 +133,88 @@ def hand_sdf(geom: HandGeometry, T_world_bodies: Any, points: Any) -> jax.Array:
     batch = jnp.broadcast_shapes(T.shape[:-3], x.shape[:-2])
     T = jnp.broadcast_to(T, (*batch, *T.shape[-3:]))
     x = jnp.broadcast_to(x, (*batch, *x.shape[-2:]))
-    parts = []
+    # Every primitive as a rounded box (half-sizes h, radius r) in its own frame: a
+    # capsule is (0, 0, half) with its radius, a sphere (0, 0, 0) with its radius, a box
+    # its half-sizes with r = 0; the rounded-box SDF is exact for all three.
+    Rts, hs, rs = [], [], []
     if g.capsule_body:
         Tc = jnp.einsum("...gij,gjk->...gik", _take_static(T, g.capsule_body, -3),
                         g.capsule_T)
-        xl = _local_points(Tc, x)
-        parts.append(_sdf_capsule_local(xl, g.capsule_size[:, 0], g.capsule_size[:, 1]))
+        Rts.append(Tc[..., :3, :])
+        zero = jnp.zeros_like(g.capsule_size[:, 1])
+        hs.append(jnp.stack([zero, zero, g.capsule_size[:, 1]], axis=-1))
+        rs.append(g.capsule_size[:, 0])
     if g.box_body:
         Tb = jnp.einsum("...gij,gjk->...gik", _take_static(T, g.box_body, -3),
                         g.box_T)
-        xl = _local_points(Tb, x)
-        parts.append(_sdf_box_local(xl, g.box_size))
+        Rts.append(Tb[..., :3, :])
+        hs.append(g.box_size)
+        rs.append(jnp.zeros_like(g.box_size[:, 0]))
     if g.sphere_body:
         Ts = _take_static(T, g.sphere_body, -3)
         c = jnp.einsum("...gij,gj->...gi", Ts[..., :3, :3], g.sphere_center) + Ts[..., :3, 3]
-        rel = x[..., :, None, :] - c[..., None, :, :]
-        parts.append(_sdf_sphere_local(rel, g.sphere_radius))
-    d = jnp.concatenate(parts, axis=-1)  # (..., P, G)
-    return jnp.min(d, axis=-1)
+        Rts.append(jnp.concatenate([Ts[..., :3, :3], c[..., None]], axis=-1))
+        hs.append(jnp.zeros((len(g.sphere_body), 3), x.dtype))
+        rs.append(g.sphere_radius.reshape(-1))
+    Rt = jnp.concatenate(Rts, axis=-3)  # (..., G, 3, 4)
+    return _union_sdf(Rt, x, jnp.concatenate(hs), jnp.concatenate(rs))
+
+
+def _rounded_box_local(xl: jax.Array, h: jax.Array, r: jax.Array) -> jax.Array:
+    """Exact SDF of a box of half-sizes h (..., 3) rounded by r (...): (..., 3) -> (...)."""
+    q = jnp.abs(xl) - h
+    outside = _safe_norm(jnp.maximum(q, 0.0))
+    inside = jnp.minimum(jnp.maximum(jnp.maximum(q[..., 0], q[..., 1]), q[..., 2]), 0.0)
+    return outside + inside - r
+
+
+def _rt_apply(R: jax.Array, v: jax.Array) -> jax.Array:
+    """R^T v for (..., 3, 3), (..., 3) as multiply-adds (no batched 3x3 dots)."""
+    return jnp.stack([v[..., 0] * R[..., 0, i] + v[..., 1] * R[..., 1, i]
+                      + v[..., 2] * R[..., 2, i] for i in range(3)], axis=-1)
+
+
+@jax.custom_jvp
+def _union_sdf(Rt: jax.Array, x: jax.Array, h: jax.Array, r: jax.Array) -> jax.Array:
+    """min over G primitives (poses Rt (..., G, 3, 4), sizes h (G, 3), r (G,)) of the
+    rounded-box SDF at points x (..., P, 3): (..., P).
+
+    Its derivative is that of the nearest primitive alone (custom JVP): autodiff of the
+    minimum carried a (..., P, G) mask and every primitive's local gradient through the
+    backward pass, the largest cost of the synthesis energy after the object SDF.
+    """
+    xl = _local_points(Rt, x)  # (..., P, G, 3)
+    return jnp.min(_rounded_box_local(xl, _bcast(h, xl.shape), _bcast(r, xl.shape[:-1])),
+                   axis=-1)
+
+
+@_union_sdf.defjvp
+def _union_sdf_jvp(primals, tangents):
+    Rt, x, h, r = primals
+    dRt, dx, dh, dr = tangents
+    xl = _local_points(Rt, x)
+    d = _rounded_box_local(xl, _bcast(h, xl.shape), _bcast(r, xl.shape[:-1]))
+    # The nearest primitive of each point (first on ties), as a one-hot over G: what the
+    # derivative needs of it (pose, sizes, tangents) is picked by products, not gathers.
+    M = jax.nn.one_hot(jnp.argmin(d, axis=-1), d.shape[-1], dtype=d.dtype)  # (..., P, G)
+
+    def pick(a):  # (..., G, k) -> (..., P, k)
+        return jnp.einsum("...pg,...gk->...pk", M, a)
+
+    lead = Rt.shape[:-3]
+    Rt_s = pick(Rt.reshape(*lead, Rt.shape[-3], 12)).reshape(*M.shape[:-1], 3, 4)
+    dRt_s = pick(dRt.reshape(*lead, Rt.shape[-3], 12)).reshape(*M.shape[:-1], 3, 4)
+    h_s = jnp.einsum("...pg,gk->...pk", M, h)
+    r_s = jnp.einsum("...pg,g->...p", M, r)
+    dh_s = jnp.einsum("...pg,gk->...pk", M, dh)
+    dr_s = jnp.einsum("...pg,g->...p", M, dr)
+    R_s, t_s = Rt_s[..., :3], Rt_s[..., 3]
+    dR_s, dt_s = dRt_s[..., :3], dRt_s[..., 3]
+    rel = x - t_s
+    xl_s = _rt_apply(R_s, rel)  # R^T (x - t)
+    dxl_s = _rt_apply(dR_s, rel) + _rt_apply(R_s, dx - dt_s)
+    val, tan = jax.jvp(_rounded_box_local, (xl_s, h_s, r_s), (dxl_s, dh_s, dr_s))
+    return jnp.min(d, axis=-1), tan
 
 
 def _self_world(geom: HandGeometry, T: jax.Array) -> tuple[jax.Array, jax.Array]:

@@ -11,7 +11,8 @@ central differences, applied per axis over the 4x4x4 nearby samples).
   face (normals visibly snap; gradient descent chatters); prefiltered cubic B-splines (C2),
   whose global prefilter spreads ringing from every kink of the field (edges, medial set)
   over many cells, and which need a second coefficient grid.
-* Cost: 64 gathers per query, shared by the value and the analytic gradient.
+* Cost: one 4x4x4 block gather per query, shared by the value and the analytic
+  gradient; `grid_sdf` (value only) differentiates through that analytic gradient.
 
 Taps outside the grid replicate the edge samples. A point outside the grid box gets the
 interpolated value at its projection onto the box plus its distance to the box: finite,
@@ -28,8 +29,10 @@ from __future__ import annotations
 import hashlib
 import os
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import SymbolicZero
 
 from .._util import atomic_open
 
@@ -39,6 +42,8 @@ __all__ = [
     "build_grid",
     "cached_grid",
     "grid_sdf_and_grad",
+    "grid_sdf",
+    "grid_sdf_linear",
     "atomic_write_npz",
 ]
 
@@ -163,12 +168,8 @@ def _catmull_rom(t):
     return w, dw
 
 
-def grid_sdf_and_grad(grid, origin, spacing, p):
-    """Interpolated signed distance (...,) and its gradient (..., 3) at points (..., 3).
-
-    The grid is cast to the dtype of ``p``. Differentiable (any order) in ``p``; the
-    gradient returned equals ``jax.grad`` of the value.
-    """
+def _setup(grid, origin, spacing, p):
+    """Taps and weights of the tricubic query at points p (..., 3)."""
     dtype = p.dtype
     g = jnp.asarray(grid).astype(dtype)
     o = jnp.asarray(origin).astype(dtype)
@@ -182,29 +183,52 @@ def grid_sdf_and_grad(grid, origin, spacing, p):
     i = jnp.clip(jnp.floor(u), jnp.zeros_like(u), nmax - 1.0)
     t = u - i
     w, dw = _catmull_rom(t)  # (..., 3, 4)
-    offs = jnp.broadcast_to(jnp.arange(-1, 3, dtype=jnp.int32), p.shape + (4,))
-    taps = i.astype(jnp.int32)[..., None] + offs
-    top = jnp.broadcast_to(nmax.astype(jnp.int32)[..., None], taps.shape)
-    taps = jnp.clip(taps, jnp.zeros_like(taps), top)
-    tx, ty, tz = taps[..., 0, :], taps[..., 1, :], taps[..., 2, :]
-    flat = (tx[..., :, None, None] * shape[1] + ty[..., None, :, None]) * shape[2]
-    flat = flat + tz[..., None, None, :]
-    vals = g.reshape(-1)[flat]  # (..., 4, 4, 4)
+    # Taps i-1 .. i+2 per axis, edge samples replicated: one 4x4x4 block per point from
+    # the grid padded by one edge sample per side (block gathers: 1.7x faster than 64
+    # scalar gathers and no (..., 4, 4, 4) index array).
+    gp = jnp.pad(g, 1, mode="edge")
+    start = i.astype(jnp.int32).reshape(-1, 3)
+    blocks = jax.vmap(lambda s: jax.lax.dynamic_slice(gp, (s[0], s[1], s[2]), (4, 4, 4)))(start)
+    vals = blocks.reshape(p.shape[:-1] + (4, 4, 4))
+    return vals, w, dw, h, o, hi, q
+
+
+def _contract(vals, w, dw, h, with_grad: bool):
+    """Separable contraction of the (..., 4, 4, 4) taps: value and in-box gradient.
+
+    z first, then y, then x (~200 multiply-adds per point rather than four full
+    64-term products); the partial sums are shared by the value and the gradient.
+    Written as explicit multiply-adds over the tap axes: einsums over these length-4
+    axes lower to batched 4x4 dots on the CPU, 3x slower than the fused elementwise form.
+    """
+    def dot4(a, b):  # (..., 4), (..., 4) -> (...)
+        return sum_(a[..., k] * b[..., k] for k in range(4))
+
     wx, wy, wz = w[..., 0, :], w[..., 1, :], w[..., 2, :]
+    Cz = [[dot4(vals[..., i, j, :], wz) for j in range(4)] for i in range(4)]
+    A = [sum_(Cz[i][j] * wy[..., j] for j in range(4)) for i in range(4)]
+    val = sum_(A[i] * wx[..., i] for i in range(4))
+    if not with_grad:
+        return val, None
     dx, dy, dz = dw[..., 0, :], dw[..., 1, :], dw[..., 2, :]
-    val = jnp.einsum("...i,...j,...k,...ijk->...", wx, wy, wz, vals)
-    grad_in = (
-        jnp.stack(
-            [
-                jnp.einsum("...i,...j,...k,...ijk->...", dx, wy, wz, vals),
-                jnp.einsum("...i,...j,...k,...ijk->...", wx, dy, wz, vals),
-                jnp.einsum("...i,...j,...k,...ijk->...", wx, wy, dz, vals),
-            ],
-            axis=-1,
-        )
-        / h
-    )
-    # Outside the box: value at the projection + distance to the box.
+    gx = sum_(A[i] * dx[..., i] for i in range(4))
+    gy = sum_(wx[..., i] * sum_(Cz[i][j] * dy[..., j] for j in range(4)) for i in range(4))
+    gz = sum_(wx[..., i] * sum_(dot4(vals[..., i, j, :], dz) * wy[..., j] for j in range(4))
+              for i in range(4))
+    return val, jnp.stack([gx, gy, gz], axis=-1) / h
+
+
+def sum_(terms):
+    """Left-to-right sum of an iterable of arrays (explicit adds, no reduction op)."""
+    it = iter(terms)
+    out = next(it)
+    for t in it:
+        out = out + t
+    return out
+
+
+def _outside(p, q, o, hi, val, grad_in):
+    """Outside the box: value at the projection + distance to the box."""
     e = p - q
     e2 = jnp.sum(e * e, axis=-1)
     out = e2 > 0
@@ -214,3 +238,91 @@ def grid_sdf_and_grad(grid, origin, spacing, p):
     grad = jnp.where(clamped, jnp.zeros_like(grad_in), grad_in)
     grad = grad + e / jnp.where(out, dist, jnp.ones_like(dist))[..., None]
     return val + dist, grad
+
+
+def grid_sdf_and_grad(grid, origin, spacing, p):
+    """Interpolated signed distance (...,) and its gradient (..., 3) at points (..., 3).
+
+    The grid is cast to the dtype of ``p``. Differentiable (any order) in ``p``; the
+    gradient returned equals ``jax.grad`` of the value.
+    """
+    vals, w, dw, h, o, hi, q = _setup(grid, origin, spacing, p)
+    val, grad_in = _contract(vals, w, dw, h, True)
+    return _outside(p, q, o, hi, val, grad_in)
+
+
+@jax.custom_jvp
+def grid_sdf(grid, origin, spacing, p):
+    """The value of `grid_sdf_and_grad` alone, with a cheap derivative.
+
+    Its JVP in ``p`` is ``grad . dp`` with the analytic gradient, computed in the same
+    pass as the value from the same 64 taps. Autodiff of the value instead keeps the 64
+    taps of every point for the backward pass (the penetration terms' 1,700 points per
+    candidate made that the largest cost of the synthesis energy). Higher orders
+    differentiate the analytic gradient, so they stay exact.
+    """
+    vals, w, dw, h, o, hi, q = _setup(grid, origin, spacing, p)
+    val, _ = _contract(vals, w, dw, h, False)
+    e = p - q
+    e2 = jnp.sum(e * e, axis=-1)
+    out = e2 > 0
+    dist = jnp.where(out, jnp.sqrt(jnp.where(out, e2, jnp.ones_like(e2))), jnp.zeros_like(e2))
+    return val + dist
+
+
+def _grid_sdf_jvp(primals, tangents):
+    grid, origin, spacing, p = primals
+    dgrid, dorigin, dspacing, dp = tangents
+    if not isinstance(dgrid, SymbolicZero) or not isinstance(dspacing, SymbolicZero):
+        # Derivatives in the grid samples or the spacing: the plain autodiff path.
+        def plain(*a):
+            return grid_sdf_and_grad(*a)[0]
+
+        zeros = [jnp.zeros_like(x) if isinstance(t, SymbolicZero) else t
+                 for x, t in zip(primals, tangents)]
+        return jax.jvp(plain, primals, tuple(zeros))
+    val, grad = grid_sdf_and_grad(grid, origin, spacing, p)
+    tan = jnp.zeros_like(val)
+    if not isinstance(dp, SymbolicZero):
+        tan = tan + jnp.sum(grad * dp, axis=-1)
+    if not isinstance(dorigin, SymbolicZero):  # the query depends on p - origin only
+        tan = tan - jnp.sum(grad * jnp.broadcast_to(dorigin, grad.shape), axis=-1)
+    return val, tan
+
+
+grid_sdf.defjvp(_grid_sdf_jvp, symbolic_zeros=True)
+
+
+def grid_sdf_linear(grid, origin, spacing, p):
+    """Trilinear interpolation of the grid (...,) at points (..., 3); same box rule.
+
+    8 taps instead of 64 (18x faster with its gradient on the CPU), C0 with a piecewise
+    constant gradient, and within O(h^2 curvature) of the tricubic value (0.03 mm on
+    the soup can at h = 2 mm). For sums over many penetration samples, where an
+    occasional gradient jump averages out; contacts and normals use the tricubic query.
+    """
+    dtype = p.dtype
+    g = jnp.asarray(grid).astype(dtype)
+    o = jnp.broadcast_to(jnp.asarray(origin).astype(dtype), p.shape)
+    h = jnp.asarray(spacing).astype(dtype)
+    nmax = jnp.broadcast_to(jnp.asarray([n - 1 for n in g.shape], dtype=dtype), p.shape)
+    q = jnp.clip(p, o, o + nmax * h)
+    u = (q - o) / h
+    i = jnp.clip(jnp.floor(u), jnp.zeros_like(u), nmax - 1.0)
+    t = u - i
+    start = i.astype(jnp.int32).reshape(-1, 3)
+    v = jax.vmap(lambda s: jax.lax.dynamic_slice(g, (s[0], s[1], s[2]), (2, 2, 2)))(start)
+    v = v.reshape(p.shape[:-1] + (2, 2, 2))
+    tx, ty, tz = t[..., 0], t[..., 1], t[..., 2]
+
+    def lerp(a, b, s):
+        return a + s * (b - a)
+
+    cx = [lerp(lerp(v[..., a, 0, 0], v[..., a, 0, 1], tz),
+               lerp(v[..., a, 1, 0], v[..., a, 1, 1], tz), ty) for a in (0, 1)]
+    val = lerp(cx[0], cx[1], tx)
+    e = p - q
+    e2 = jnp.sum(e * e, axis=-1)
+    out = e2 > 0
+    dist = jnp.where(out, jnp.sqrt(jnp.where(out, e2, jnp.ones_like(e2))), jnp.zeros_like(e2))
+    return val + dist

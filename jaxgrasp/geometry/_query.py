@@ -4,6 +4,7 @@ convex pieces and OBJ export (NumPy)."""
 from __future__ import annotations
 
 import os
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -86,14 +87,34 @@ def _sdf_and_normal(obj: ObjectModel, p):
     return d.reshape(batch), n.reshape(batch + (3,))
 
 
-def object_sdf(obj: ObjectModel, points):
+def object_sdf(obj: ObjectModel, points, interpolation: str = "cubic"):
     """Signed distance (...,) at points (..., 3) in the object frame; negative inside.
 
     Exact for primitives; for meshes the tricubic (Catmull-Rom) interpolation of exact
-    grid samples (accuracy: see the package doc). Outside the mesh grid: the distance to
-    the grid box plus the value on its boundary.
+    grid samples (accuracy: see the package doc), or with ``interpolation="linear"``
+    the trilinear one (8 taps: for sums over many penetration samples, see
+    `_grid.grid_sdf_linear`). Outside the mesh grid: the distance to the grid box plus
+    the value on its boundary.
     """
-    return object_sdf_and_normal(obj, points)[0]
+    if interpolation not in ("cubic", "linear"):
+        raise ValueError(f"interpolation must be 'cubic' or 'linear', got {interpolation!r}")
+    p = _as_points(points)
+    if obj.kind != "mesh":
+        return _sdf_and_normal(obj, p)[0]
+    return _mesh_sdf(obj, p, interpolation == "linear")
+
+
+@partial(jax.jit, static_argnums=2)
+def _mesh_sdf(obj: ObjectModel, p, linear: bool):
+    # The value alone (`_grid.grid_sdf`): its derivative reuses the analytic gradient
+    # instead of differentiating the 64-tap interpolation.
+    batch = p.shape[:-1]
+    p2 = p.reshape(-1, 3)
+    pose = obj.pose.astype(p.dtype)
+    local = (p2 - jnp.broadcast_to(pose[:3, 3], p2.shape)) @ pose[:3, :3]
+    fn = _grid.grid_sdf_linear if linear else _grid.grid_sdf
+    d = fn(obj.grid, obj.grid_origin, obj.grid_spacing, local)
+    return d.reshape(batch)
 
 
 # --------------------------------------------------------------------------- NumPy side
