@@ -40,6 +40,8 @@ def _add_synthesize(sub: Any) -> None:
     p.add_argument("--num", type=int, default=96, help="number of candidates to optimize")
     p.add_argument("--seed", type=int, default=0, help="random seed (runs are deterministic)")
     p.add_argument("--steps", type=int, default=d.steps, help="optimizer steps per candidate")
+    p.add_argument("--polish-steps", type=int, default=d.polish_steps,
+                   help="steps after the search that push penetration out at fixed contacts")
     p.add_argument("--batch-size", type=int, default=d.batch_size,
                    help="candidates per compiled chunk (bounds memory)")
     p.add_argument("--contacts", type=int, default=None,
@@ -65,6 +67,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
 
     overrides = {
         k: v for k, v in dict(num=args.num, seed=args.seed, steps=args.steps,
+                              polish_steps=args.polish_steps,
                               batch_size=args.batch_size, n_contacts=args.contacts,
                               mu=args.mu).items() if v is not None
     }

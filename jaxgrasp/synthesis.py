@@ -14,6 +14,10 @@ Choices (documented defaults; nothing is tuned per hand or per object):
   `jaxgrasp.lie.so3_exp`; translation and joints are plain Euclidean parameters. Adam
   with per-group learning rates (metres and radians differ) and an exponential decay.
 * Joint limits by projection (`optax.projections.projection_box`).
+* Two phases in one compiled block: the search (``steps``, contact switching, the main
+  weights), then a polish (``polish_steps`` at fixed contacts, a fresh Adam at smaller
+  steps, penetration weighted 10x up and force closure 10x down), because the
+  force-closure weight that makes grasps hold also presses links ~2 mm into the object.
 * Contact assignment: each of the K contacts indexes one of M candidates on the finger
   links; every step each contact proposes a random new candidate with probability
   ``switch_prob`` and the proposal is accepted by the Metropolis rule at a temperature
@@ -113,6 +117,15 @@ class SynthesisConfig:
     # solve on ~98% of random grasps). Final values use the full solve.
     metric_options: tuple[tuple[str, Any], ...] = (
         ("n_stages", 6), ("steps_per_stage", 2), ("n_final", 4))
+    # Polish: after ``steps``, ``polish_steps`` more (no contact switching, fresh Adam at
+    # ``polish_lr_scale`` x the step scales) with ``polish_weights``: penetration pushed
+    # out harder and grasp quality relaxed, once the grasp is found. Menagerie allegro
+    # + soup can, 64 candidates: held in MuJoCo 78% -> 78%, held with penetration < 1 mm
+    # 14% -> 58%, status ok 16% -> 56% (MuJoCo's median penetration 1.80 -> 0.68 mm).
+    polish_steps: int = 100
+    polish_weights: EnergyWeights = field(default_factory=lambda: EnergyWeights(
+        fc=100.0, distance=3000.0, pen_hand=3000.0, pen_object=3000.0))
+    polish_lr_scale: float = 0.3
     pregrasp_distance: float = 0.015
     squeeze_force: float = 3.0  # N per contact (1 N and 8 N held fewer grasps in physics)
     # Acceptance thresholds for the summary and the "ok" status.
@@ -307,62 +320,96 @@ def initialize(
 # ---------------------------------------------------------------------------------------
 
 
-def _optimizer(config: SynthesisConfig) -> optax.GradientTransformation:
-    def adam(lr):
-        sched = optax.exponential_decay(lr, config.steps, config.lr_decay)
-        return optax.adam(sched)
+def _phases(config: SynthesisConfig) -> list[dict[str, Any]]:
+    """The optimization phases: the search (annealed contact switching), then the polish.
 
-    return optax.multi_transform(
-        {"t": adam(config.lr_translation), "w": adam(config.lr_rotation), "q": adam(config.lr_joints)},
-        {"t": "t", "w": "w", "q": "q"},
+    Each phase's settings are traced values of one compiled block (`_run_block`): weights,
+    Adam step scales with their exponential decay over the phase, switching probability.
+    """
+    base = np.asarray([config.lr_translation, config.lr_rotation, config.lr_joints])
+    phases = [dict(steps=config.steps, weights=config.weights, lr=base,
+                   switch_prob=config.switch_prob)]
+    if config.polish_steps > 0:
+        phases.append(dict(steps=config.polish_steps, weights=config.polish_weights,
+                           lr=base * config.polish_lr_scale, switch_prob=0.0))
+    return phases
+
+
+def _traced_phase(phase: dict[str, Any]) -> dict[str, Any]:
+    w = phase["weights"]
+    return dict(
+        weights={k: jnp.asarray(float(getattr(w, k))) for k in (*TERMS, "fc_cap")},
+        lr=jnp.asarray(phase["lr"]),
+        n=jnp.asarray(float(max(phase["steps"], 1))),
+        switch_prob=jnp.asarray(float(phase["switch_prob"])),
     )
 
 
-def _energy(problem, config, t, R, w, q, idx):
-    weights = config.weights
+def _energy(problem, config, weights, t, R, w, q, idx):
+    """Total energy (B,) and terms; ``weights`` a dict of (traced) weight values."""
     T = lie.make_transform(R @ lie.so3_exp(w), t)
-    terms = energy_terms(problem, T, q, idx, fc_cap=weights.fc_cap,
+    terms = energy_terms(problem, T, q, idx, fc_cap=weights["fc_cap"],
                          metric_options=config.metric_options)
-    return total_energy(terms, weights), terms
+    W = EnergyWeights(**{k: weights[k].astype(t.dtype) for k in TERMS})
+    return total_energy(terms, W), terms
 
 
 @partial(jax.jit, static_argnames=("config", "n_steps"))
-def _run_block(problem, state: GraspBatch, opt_state, key, step0, config: SynthesisConfig,
-               n_steps: int):
-    """`n_steps` optimizer steps with contact switching, one compiled function."""
-    opt = _optimizer(config)
+def _run_block(problem, state: GraspBatch, opt_state, key, step0, phase,
+               config: SynthesisConfig, n_steps: int):
+    """`n_steps` optimizer steps of a phase (`_phases`), one compiled function for all.
+
+    Adam (`optax.scale_by_adam`) on (translation, rotation vector, joints), scaled per
+    group by its step scale times ``lr_decay ** (step / phase steps)``; contact switching
+    where the phase's ``switch_prob`` > 0 (skipped entirely otherwise).
+    """
+    opt = optax.scale_by_adam()
     lower = problem.hand.joint_lower
     upper = problem.hand.joint_upper
     decay = (config.temperature_final / config.temperature) ** (1.0 / max(config.steps, 1))
+    weights = phase["weights"]
 
     def loss(params, R, idx):
-        E, terms = _energy(problem, config, params["t"], R, params["w"], params["q"], idx)
+        E, terms = _energy(problem, config, weights, params["t"], R, params["w"],
+                           params["q"], idx)
         return jnp.sum(E), (E, terms)
 
-    def step(carry, k):
-        state, opt_state, key = carry
-        key, k1, k2, k3 = jax.random.split(key, 4)
-        params = {"t": state.t, "w": jnp.zeros_like(state.t), "q": state.q}
-        (_, (E, _)), grads = jax.value_and_grad(loss, has_aux=True)(params, state.R, state.contact_idx)
-        # Annealed contact switching at the current pose.
-        temp = config.temperature * decay ** (step0 + k)
-        propose = jax.random.uniform(k1, state.contact_idx.shape) < config.switch_prob
+    def switch(E, state, w, key, kk):
+        k1, k2, k3 = jax.random.split(key, 3)
+        temp = config.temperature * decay ** (step0 + kk)
+        propose = jax.random.uniform(k1, state.contact_idx.shape) < phase["switch_prob"]
         counts = problem.contact_counts[None].astype(jnp.float32)
         pick = (jax.random.uniform(k2, state.contact_idx.shape) * counts).astype(jnp.int32)
         pick = jnp.minimum(pick, problem.contact_counts[None] - 1)
-        slots = jnp.broadcast_to(problem.contact_slots[None], (pick.shape[0], *problem.contact_slots.shape))
+        slots = jnp.broadcast_to(problem.contact_slots[None],
+                                 (pick.shape[0], *problem.contact_slots.shape))
         proposal = jnp.take_along_axis(slots, pick[..., None], axis=-1)[..., 0]
         new_idx = jnp.where(propose, proposal, state.contact_idx)
-        E_new, _ = _energy(problem, config, state.t, state.R, params["w"], state.q, new_idx)
+        E_new, _ = _energy(problem, config, weights, state.t, state.R, w, state.q, new_idx)
         accept = jax.random.uniform(k3, E.shape) < jnp.exp(jnp.minimum((E - E_new) / temp, 0.0))
         idx = jnp.where(accept[:, None], new_idx, state.contact_idx)
+        return idx, jnp.minimum(E, E_new)
+
+    def step(carry, kk):
+        state, opt_state, key = carry
+        key, ks = jax.random.split(key)
+        params = {"t": state.t, "w": jnp.zeros_like(state.t), "q": state.q}
+        (_, (E, _)), grads = jax.value_and_grad(loss, has_aux=True)(params, state.R, state.contact_idx)
+        # Annealed contact switching at the current pose (not in a polish phase).
+        idx, E_best = jax.lax.cond(
+            phase["switch_prob"] > 0,
+            lambda: switch(E, state, params["w"], ks, kk),
+            lambda: (state.contact_idx, E),
+        )
         # Gradient step, retraction, projection.
         grads = jax.tree_util.tree_map(lambda g: jnp.where(jnp.isfinite(g), g, 0.0), grads)
         updates, opt_state = opt.update(grads, opt_state, params)
-        params = optax.apply_updates(params, updates)
+        scale = phase["lr"] * config.lr_decay ** ((step0 + kk) / phase["n"])
+        params = {name: params[name] - scale[i].astype(params[name].dtype) * updates[name]
+                  for i, name in enumerate(("t", "w", "q"))}
         R = state.R @ lie.so3_exp(params["w"])
         q = optax.projections.projection_box(params["q"], lower[None], upper[None])
-        return (GraspBatch(params["t"], R, q, idx), opt_state, key), jnp.mean(jnp.minimum(E, E_new))
+        return (GraspBatch(params["t"], R, q, idx), opt_state, key), jnp.mean(E_best)
 
     (state, opt_state, key), energies = jax.lax.scan(
         step, (state, opt_state, key), jnp.arange(n_steps)
@@ -377,21 +424,26 @@ def optimize(
     key: jax.Array,
     progress: Callable[[int, float], None] | None = None,
 ) -> tuple[GraspBatch, np.ndarray]:
-    """Run ``config.steps`` steps in compiled blocks; returns the state and mean energies."""
-    opt = _optimizer(config)
-    params = {"t": state.t, "w": jnp.zeros_like(state.t), "q": state.q}
-    opt_state = opt.init(params)
+    """Run the ``config.steps`` search steps, then the ``config.polish_steps`` polish
+    steps, in compiled blocks; returns the state and the mean energy of every step (each
+    phase's own weights)."""
+    opt = optax.scale_by_adam()
     curve = []
     done = 0
-    while done < config.steps:
-        n = min(config.block, config.steps - done)
-        state, opt_state, key, energies = _run_block(
-            problem, state, opt_state, key, jnp.asarray(done), config, n
-        )
-        curve.append(np.asarray(energies))
-        done += n
-        if progress is not None:
-            progress(done, float(curve[-1][-1]))
+    for phase in _phases(config):
+        traced = _traced_phase(phase)
+        opt_state = opt.init({"t": state.t, "w": jnp.zeros_like(state.t), "q": state.q})
+        k = 0
+        while k < phase["steps"]:
+            n = min(config.block, phase["steps"] - k)
+            state, opt_state, key, energies = _run_block(
+                problem, state, opt_state, key, jnp.asarray(k), traced, config, n
+            )
+            curve.append(np.asarray(energies))
+            k += n
+            done += n
+            if progress is not None:
+                progress(done, float(curve[-1][-1]))
     return state, np.concatenate(curve)
 
 
@@ -590,7 +642,7 @@ def synthesize(
     for c in range(n_chunks):
         state = initialize(problem, info, B, config, seed=config.seed * 100003 + c)
         key = jax.random.key(config.seed * 100003 + c)
-        bar = _Progress(config.steps, f"chunk {c + 1}/{n_chunks}", enabled=progress)
+        bar = _Progress(config.steps + config.polish_steps, f"chunk {c + 1}/{n_chunks}", enabled=progress)
         state, curve = optimize(problem, state, config, key, progress=bar)
         results.append(finalize(problem, state, config))
         curves.append(curve)

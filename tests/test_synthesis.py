@@ -1,5 +1,6 @@
 """Synthesis: energy terms, gradients, batching, determinism, outputs, CLI, bad input."""
 
+import dataclasses
 import os
 
 import jax
@@ -21,7 +22,7 @@ from jaxgrasp.synthesis import (
     synthesize,
 )
 
-CONFIG = SynthesisConfig(num=6, batch_size=6, steps=20, block=10, seed=3)
+CONFIG = SynthesisConfig(num=6, batch_size=6, steps=20, polish_steps=10, block=10, seed=3)
 
 
 @pytest.fixture(scope="module")
@@ -99,9 +100,9 @@ def test_run_outputs(run):
         assert run[k].shape == (n, 7 + nj)
         np.testing.assert_allclose(np.linalg.norm(run[k][:, 3:7], axis=1), 1.0, atol=1e-9)
     assert run["status"].shape == (n,) and set(np.unique(run["status"])) <= set(range(5))
-    assert run["energy_curve"].shape == (1, CONFIG.steps)
-    # Energy goes down over the run.
-    assert run["energy_curve"][0, -1] < run["energy_curve"][0, 0]
+    assert run["energy_curve"].shape == (1, CONFIG.steps + CONFIG.polish_steps)
+    # Energy goes down over the search.
+    assert run["energy_curve"][0, CONFIG.steps - 1] < run["energy_curve"][0, 0]
     # Status agrees with the reported measurements.
     ok = run["status"] == 0
     assert np.all(run["fc_exact"][ok])
@@ -109,6 +110,29 @@ def test_run_outputs(run):
     assert np.all(run["max_contact_distance"][ok] <= CONFIG.max_contact_distance)
     for k in TERMS:
         assert np.all(np.isfinite(run[f"energy/{k}"])), k
+
+
+def test_polish_keeps_contacts_and_pushes_penetration_out(problem):
+    """The polish phase (no switching, penetration weighted up) leaves every contact
+    assignment as the search left it and lowers the hand-into-object penetration."""
+    from jaxgrasp.synthesis import optimize
+
+    prob, info = problem
+    cfg = dataclasses.replace(CONFIG, polish_steps=0)
+    st = initialize(prob, info, 6, cfg, seed=5)
+    searched, curve = optimize(prob, st, cfg, jax.random.key(0))
+    assert curve.shape == (cfg.steps,)
+    # Polish alone: a config with no search steps runs only the polish phase.
+    only = dataclasses.replace(CONFIG, steps=0, polish_steps=20)
+    polished, curve2 = optimize(prob, searched, only, jax.random.key(1))
+    assert curve2.shape == (20,)
+    np.testing.assert_array_equal(polished.contact_idx, searched.contact_idx)
+
+    def pen(s):
+        t = energy_terms(prob, s.T_world_root(), s.q, s.contact_idx)
+        return float(jnp.sum(t["pen_hand"] + t["pen_object"]))
+
+    assert pen(polished) < pen(searched)
 
 
 def test_pregrasp_opens_and_squeeze_closes(run):
