@@ -250,7 +250,7 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
     q_ok = res["grasp_qpos"][ok]
     row = {
         "hand": hand, "hand_spec": spec, "object": os.path.basename(obj_spec),
-        "num": num, "steps": steps, "batch_size": B, "n_joints": hand_model.n_joints,
+        "num": num, "steps": steps, "polish_steps": config.polish_steps, "batch_size": B, "n_joints": hand_model.n_joints,
         "n_contacts": int(problem.contact_slots.shape[0]),
         "fc_exact": int(res["fc_exact"].sum()),
         "pen_lt_1mm": int((res["max_penetration"] < config.max_penetration).sum()),
@@ -320,14 +320,14 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
         lines += [
             "(b) end to end: ok = exact FC & penetration < 1 mm & contact distance < 2 mm; "
             "valid = holds in MuJoCo",
-            f"{'hand':<9}{'object':<26}{'N':>5}{'steps':>6}{'FC':>5}{'ok':>5}{'valid':>6}"
+            f"{'hand':<9}{'object':<26}{'N':>5}{'steps':>8}{'FC':>5}{'ok':>5}{'valid':>6}"
             f"{'wall s':>8}{'1-time s':>9}{'ok/min':>8}{'ok/min*':>8}{'valid/min*':>11}"
             f"{'H bits':>7}{'PCA1':>6}{'held raw':>9}{'<1mm':>6}{'held|ok':>8}",
             "-" * 142,
         ]
         for r in e2e:
             lines.append(
-                f"{r['hand']:<9}{r['object'].replace('.obj', '')[:25]:<26}{r['num']:>5}{r['steps']:>6}"
+                f"{r['hand']:<9}{r['object'].replace('.obj', '')[:25]:<26}{r['num']:>5}{str(r['steps']) + '+' + str(r.get('polish_steps', 0)):>8}"
                 f"{r['fc_exact']:>5}{r['status_ok']:>5}{_fmt(r['valid'], 'd'):>6}"
                 f"{r['wall_s']:>8.0f}{r['build_s'] + r['compile_est_s']:>9.0f}"
                 f"{r['ok_per_min']:>8.1f}{r['ok_per_min_steady']:>8.1f}"

@@ -56,7 +56,8 @@ class EnergyWeights:
     # Grasp quality decides what holds once contacts converge (held share by
     # Ferrari-Canny epsilon on allegro + mustard: 13% below 0.003, 89% above 0.01).
     # 10 -> 100 -> 1000 held 23% -> 36% -> 69% there (soup can: 66% -> 67% -> 86%), at
-    # the price of ~1.8 mm median penetration (pen weights 1000: 50% / 73%, ~0.6 mm).
+    # the price of ~1.8 mm median penetration (pen weights 1000: 50% / 73%, ~0.6 mm),
+    # which the synthesis' polish phase then pushes out at fixed contacts (~0.7 mm).
     fc: float = 1000.0
     # Contacts pulled onto the surface harder than penetration pushes back: in physics a
     # grasp whose contacts stop mm short is bumped out of the hand as the fingers arrive
