@@ -66,7 +66,12 @@ class EnergyWeights:
     distance: float = 1000.0
     pen_hand: float = 300.0
     pen_object: float = 300.0
-    self: float = 100.0
+    # Fingers pressed into each other spring apart when physics starts and can knock the
+    # object away (Shadow + mustard: 10% of such grasps held, 41% of the others). Self
+    # 100 -> 3000 (here and in the polish): grasps with > 1 mm self-penetration at the
+    # grasp in MuJoCo 31% -> 8%; held raw within noise over 4 hand x object pairs
+    # (Shadow + mustard 28-31% -> 33-41%, the other three -1 to -5 points of 64).
+    self: float = 3000.0
     limits: float = 100.0
     table: float = 100.0
     fc_cap: float = 0.05

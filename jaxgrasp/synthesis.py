@@ -124,7 +124,7 @@ class SynthesisConfig:
     # 14% -> 58%, status ok 16% -> 56% (MuJoCo's median penetration 1.80 -> 0.68 mm).
     polish_steps: int = 100
     polish_weights: EnergyWeights = field(default_factory=lambda: EnergyWeights(
-        fc=100.0, distance=3000.0, pen_hand=3000.0, pen_object=3000.0))
+        fc=100.0, distance=3000.0, pen_hand=3000.0, pen_object=3000.0, self=3000.0))
     polish_lr_scale: float = 0.3
     pregrasp_distance: float = 0.015
     squeeze_force: float = 3.0  # N per contact (1 N and 8 N held fewer grasps in physics)
