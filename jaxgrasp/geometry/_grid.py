@@ -227,13 +227,19 @@ def sum_(terms):
     return out
 
 
-def _outside(p, q, o, hi, val, grad_in):
-    """Outside the box: value at the projection + distance to the box."""
+def _box_distance(p, q):
+    """Distance (...,) from p to its projection q onto the grid box (0 inside, with a
+    finite zero gradient there), the offset p - q and the outside mask."""
     e = p - q
     e2 = jnp.sum(e * e, axis=-1)
     out = e2 > 0
-    dist = jnp.sqrt(jnp.where(out, e2, jnp.ones_like(e2)))
-    dist = jnp.where(out, dist, jnp.zeros_like(e2))
+    dist = jnp.where(out, jnp.sqrt(jnp.where(out, e2, jnp.ones_like(e2))), jnp.zeros_like(e2))
+    return dist, e, out
+
+
+def _outside(p, q, o, hi, val, grad_in):
+    """Outside the box: value at the projection + distance to the box."""
+    dist, e, out = _box_distance(p, q)
     clamped = (p < o) | (p > hi)
     grad = jnp.where(clamped, jnp.zeros_like(grad_in), grad_in)
     grad = grad + e / jnp.where(out, dist, jnp.ones_like(dist))[..., None]
@@ -263,11 +269,7 @@ def grid_sdf(grid, origin, spacing, p):
     """
     vals, w, dw, h, o, hi, q = _setup(grid, origin, spacing, p)
     val, _ = _contract(vals, w, dw, h, False)
-    e = p - q
-    e2 = jnp.sum(e * e, axis=-1)
-    out = e2 > 0
-    dist = jnp.where(out, jnp.sqrt(jnp.where(out, e2, jnp.ones_like(e2))), jnp.zeros_like(e2))
-    return val + dist
+    return val + _box_distance(p, q)[0]
 
 
 def _grid_sdf_jvp(primals, tangents):
@@ -321,8 +323,4 @@ def grid_sdf_linear(grid, origin, spacing, p):
     cx = [lerp(lerp(v[..., a, 0, 0], v[..., a, 0, 1], tz),
                lerp(v[..., a, 1, 0], v[..., a, 1, 1], tz), ty) for a in (0, 1)]
     val = lerp(cx[0], cx[1], tx)
-    e = p - q
-    e2 = jnp.sum(e * e, axis=-1)
-    out = e2 > 0
-    dist = jnp.where(out, jnp.sqrt(jnp.where(out, e2, jnp.ones_like(e2))), jnp.zeros_like(e2))
-    return val + dist
+    return val + _box_distance(p, q)[0]
