@@ -33,6 +33,7 @@ except _metadata.PackageNotFoundError:  # running from a source tree
     __version__ = "0.0.0+local"
 
 from . import lie as lie
+from ._cache import enable_compilation_cache as enable_compilation_cache
 
 # --- hands and kinematics (hand.py, kinematics.py, ik.py, dh.py) ---
 from .hand import HandModel as HandModel

@@ -236,7 +236,21 @@ def main(argv: list[str] | None = None) -> int:
     _add_validate(sub)
     _add_show(sub)
     _add_list(sub)
+    for name in ("synthesize", "validate", "show"):
+        sub.choices[name].add_argument(
+            "--no-compile-cache", dest="compile_cache", action="store_false",
+            default=argparse.SUPPRESS,
+            help="do not keep compiled programs on disk (by default they are kept under "
+                 "$JAXGRASP_CACHE/xla, ~/.cache/jaxgrasp/xla, and a second run with the "
+                 "same shapes skips compiling; JAXGRASP_NO_COMPILE_CACHE=1 also turns it "
+                 "off)")
     args = parser.parse_args(argv)
+    if args.command in ("synthesize", "validate", "show") and getattr(
+        args, "compile_cache", True
+    ):
+        from ._cache import enable_compilation_cache
+
+        enable_compilation_cache()
     try:
         if args.command == "synthesize":
             return _cmd_synthesize(args)

@@ -82,10 +82,9 @@ class ObjectModel:
 
 def default_cache_dir() -> str:
     """``$JAXGRASP_CACHE/sdf`` if set, else ``~/.cache/jaxgrasp/sdf``."""
-    root = os.environ.get("JAXGRASP_CACHE") or os.path.join(
-        os.path.expanduser("~"), ".cache", "jaxgrasp"
-    )
-    return os.path.join(root, "sdf")
+    from .._cache import cache_root
+
+    return os.path.join(cache_root(), "sdf")
 
 
 def builtin_objects() -> dict[str, str]:
