@@ -15,9 +15,11 @@ Choices (documented defaults; nothing is tuned per hand or per object):
   with per-group learning rates (metres and radians differ) and an exponential decay.
 * Joint limits by projection (`optax.projections.projection_box`).
 * Two phases in one compiled block: the search (``steps``, contact switching, the main
-  weights), then a polish (``polish_steps`` at fixed contacts, a fresh Adam at smaller
+  weights), then a polish (``polish_steps`` without switching, a fresh Adam at smaller
   steps, penetration weighted 10x up and force closure 10x down), because the
   force-closure weight that makes grasps hold also presses links ~2 mm into the object.
+  Before each polish block every contact moves to its finger's candidate nearest the
+  surface, where the link actually touches (`nearest_contacts`).
 * Contact assignment: each of the K contacts indexes one of M candidates on the finger
   links; every step each contact proposes a random new candidate with probability
   ``switch_prob`` and the proposal is accepted by the Metropolis rule at a temperature
@@ -128,6 +130,14 @@ class SynthesisConfig:
     polish_weights: EnergyWeights = field(default_factory=lambda: EnergyWeights(
         fc=100.0, distance=3000.0, pen_hand=3000.0, pen_object=3000.0, self=3000.0))
     polish_lr_scale: float = 0.3
+    # Polish at the touching points: before each polish block every contact moves to the
+    # candidate of its finger nearest the surface (`nearest_contacts`), so the metric is
+    # evaluated where the hand touches, not at a candidate millimetres off it (the
+    # search often ends with a link touching and its chosen candidate 2-5 mm away).
+    # 64 candidates, off -> on: status ok, Menagerie Allegro + soup can 50% -> 78%,
+    # + mustard 41% -> 78%, Shadow + soup can 39% -> 55%; held in MuJoCo 83 -> 86%,
+    # 42 -> 45%, 69 -> 64% (unchanged within noise).
+    polish_nearest_contacts: bool = True
     pregrasp_distance: float = 0.015
     squeeze_force: float = 3.0  # N per contact (1 N and 8 N held fewer grasps in physics)
     # Acceptance thresholds for the summary and the "ok" status.
@@ -338,7 +348,8 @@ def _phases(config: SynthesisConfig) -> list[dict[str, Any]]:
                    switch_prob=config.switch_prob)]
     if config.polish_steps > 0:
         phases.append(dict(steps=config.polish_steps, weights=config.polish_weights,
-                           lr=base * config.polish_lr_scale, switch_prob=0.0))
+                           lr=base * config.polish_lr_scale, switch_prob=0.0,
+                           nearest=config.polish_nearest_contacts))
     return phases
 
 
@@ -424,6 +435,22 @@ def _run_block(problem, state: GraspBatch, opt_state, key, step0, phase,
     return state, opt_state, key, energies
 
 
+@jax.jit
+def nearest_contacts(problem: GraspProblem, state: GraspBatch) -> GraspBatch:
+    """Each contact reassigned to the candidate of its slot (finger) nearest the object
+    surface (smallest |signed distance|) at the current pose."""
+    T_bodies = forward_kinematics(problem.hand, state.q, state.T_world_root())
+    cand_x = _points_world(T_bodies, problem.cand_body, problem.cand_points)  # (B, M, 3)
+    d = jnp.abs(_geometry.object_sdf(problem.obj, cand_x))  # (B, M)
+    slots = problem.contact_slots  # (K, L), padded past contact_counts
+    valid = jnp.arange(slots.shape[1])[None, :] < problem.contact_counts[:, None]
+    d_slot = jnp.where(valid[None], jnp.take(d, slots, axis=1), jnp.inf)  # (B, K, L)
+    pick = jnp.argmin(d_slot, axis=-1)  # (B, K)
+    idx = jnp.take_along_axis(jnp.broadcast_to(slots[None], d_slot.shape), pick[..., None],
+                              axis=-1)[..., 0]
+    return GraspBatch(state.t, state.R, state.q, idx.astype(state.contact_idx.dtype))
+
+
 def optimize(
     problem: GraspProblem,
     state: GraspBatch,
@@ -443,6 +470,8 @@ def optimize(
         k = 0
         while k < phase["steps"]:
             n = min(config.block, phase["steps"] - k)
+            if phase.get("nearest"):
+                state = nearest_contacts(problem, state)
             state, opt_state, key, energies = _run_block(
                 problem, state, opt_state, key, jnp.asarray(k), traced, config, n
             )

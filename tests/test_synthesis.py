@@ -114,7 +114,8 @@ def test_run_outputs(run):
 
 def test_polish_keeps_contacts_and_pushes_penetration_out(problem):
     """The polish phase (no switching, penetration weighted up) leaves every contact
-    assignment as the search left it and lowers the hand-into-object penetration."""
+    assignment as the search left it (unless told to move contacts to the nearest
+    candidates, `test_nearest_contacts`) and lowers the hand-into-object penetration."""
     from jaxgrasp.synthesis import optimize
 
     prob, info = problem
@@ -123,7 +124,8 @@ def test_polish_keeps_contacts_and_pushes_penetration_out(problem):
     searched, curve = optimize(prob, st, cfg, jax.random.key(0))
     assert curve.shape == (cfg.steps,)
     # Polish alone: a config with no search steps runs only the polish phase.
-    only = dataclasses.replace(CONFIG, steps=0, polish_steps=20)
+    only = dataclasses.replace(CONFIG, steps=0, polish_steps=20,
+                               polish_nearest_contacts=False)
     polished, curve2 = optimize(prob, searched, only, jax.random.key(1))
     assert curve2.shape == (20,)
     np.testing.assert_array_equal(polished.contact_idx, searched.contact_idx)
@@ -264,3 +266,27 @@ def test_approach_points_from_the_hand_into_the_grasp_region(sphere):
         problem, info = build_problem(spec, sphere, CONFIG)
         T = np.asarray(jg.forward_kinematics(problem.hand, info["q_canonical"]))
         assert np.dot(info["approach"], info["grasp_centre"] - T[0, :3, 3]) > 0, spec
+
+
+def test_nearest_contacts(problem):
+    """Every contact moves to the candidate of its own finger slot nearest the object
+    surface; checked against forward kinematics and the SDF candidate by candidate."""
+    from jaxgrasp.energy import _points_world
+    from jaxgrasp.synthesis import nearest_contacts
+
+    prob, info = problem
+    st = initialize(prob, info, 5, CONFIG, seed=3)
+    out = nearest_contacts(prob, st)
+    Tb = jg.forward_kinematics(prob.hand, st.q, st.T_world_root())
+    x = _points_world(Tb, prob.cand_body, prob.cand_points)
+    d = np.abs(np.asarray(geometry.object_sdf(prob.obj, x)))  # (B, M)
+    slots, counts = np.asarray(prob.contact_slots), np.asarray(prob.contact_counts)
+    idx = np.asarray(out.contact_idx)
+    for b in range(idx.shape[0]):
+        for k in range(idx.shape[1]):
+            members = slots[k, : counts[k]]
+            assert idx[b, k] in members
+            assert d[b, idx[b, k]] == d[b, members].min()
+    # The pose is untouched, and a second call changes nothing.
+    np.testing.assert_array_equal(out.q, st.q)
+    np.testing.assert_array_equal(nearest_contacts(prob, out).contact_idx, idx)
