@@ -7,7 +7,11 @@ made by closing the fingers until contact at a grid of object poses (a mix of su
 and failures):
 
 - C backend: validated grasps/s on ``--workers`` threads with noslip_iterations 2
-  (DexGraspBench) and 0, and whether the verdicts change;
+  (DexGraspBench) and 0, and whether the verdicts change; with noslip 2, also the
+  opt-in early exits (``settle_exit``, and DexGraspBench's own stop at the first failed
+  direction) and their label agreement with the full protocol, on the grid grasps and
+  on any grasp files given with ``--files`` (e.g. ``jaxgrasp synthesize ... --validate
+  none --keep-all`` outputs);
 - MJX backend: compile time and peak RSS (each in a fresh subprocess, so that the
   numbers are its own), validated grasps/s after compilation, label agreement with C;
 - MJX compile time / peak memory for the built-in Allegro, the Menagerie Allegro and the
@@ -122,6 +126,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="skip the Menagerie compiles")
     ap.add_argument("--skip-mjx", action="store_true", help="C backend only")
+    ap.add_argument("--files", nargs="*", default=[],
+                    help="grasp .npz files for the settle-exit agreement rows")
     ap.add_argument(
         "--child", nargs=3, metavar=("HAND", "N", "OBJ"), help=argparse.SUPPRESS
     )
@@ -165,6 +171,46 @@ def main() -> None:
             )
         )
     res["noslip_0_vs_2_label_agreement"] = float(np.mean(labels[0] == labels[2]))
+
+    from jaxgrasp.io import load_grasps
+
+    exits = []
+    variants = [
+        ("full protocol", {}),
+        ("settle exit", dict(settle_exit=True)),
+        ("stop at 1st failure", dict(stop_at_first_failure=True)),
+        ("both exits", dict(settle_exit=True, stop_at_first_failure=True)),
+    ]
+    for name, g in [("grid (bench set)", gs)] + [
+        (os.path.basename(f), load_grasps(f)) for f in a.files
+    ]:
+        ref = None
+        for vname, kw in variants:
+            t0 = time.perf_counter()
+            v = validate_grasps(g, workers=a.workers, **kw)
+            dt = time.perf_counter() - t0
+            e = v.extras
+            if ref is None:
+                ref = e
+            both = ~np.isnan(e["valid/displacement"]) & ~np.isnan(ref["valid/displacement"])
+            exits.append(
+                dict(
+                    grasps=name,
+                    hand=g.hand,
+                    variant=vname,
+                    n=len(g),
+                    seconds=dt,
+                    grasps_per_s=len(g) / dt,
+                    success_rate=float(e["valid/success"].mean()),
+                    grasp_agreement=float(np.mean(e["valid/success"] == ref["valid/success"])),
+                    direction_agreement=float(np.mean(
+                        e["valid/direction_pass"][both] == ref["valid/direction_pass"][both]
+                    )),
+                    directions_compared=int(both.sum()),
+                    settled=int(np.isfinite(e["valid/settled_s"]).sum()),
+                )
+            )
+    res["early_exits"] = exits
 
     mj = (dict(error="skipped (--skip-mjx)") if a.skip_mjx else
           _run_child(["--child", "allegro", str(a.n_mjx), CAN], timeout=1500))
@@ -235,6 +281,13 @@ def main() -> None:
     print(f"noslip 0 vs 2 label agreement: {res['noslip_0_vs_2_label_agreement']:.3f}")
     if "mjx_over_c_ratio" in res:
         print(f"MJX / C throughput ratio: {res['mjx_over_c_ratio']:.3f}")
+    print(f"\nEarly exits (C, noslip 2, {a.workers} threads), agreement with the full protocol")
+    print(f"{'grasps':<34}{'variant':<21}{'n':>4}{'grasps/s':>10}{'success':>9}"
+          f"{'agree':>7}{'dir agree':>10}{'dirs':>6}{'settled':>8}")
+    for r in res["early_exits"]:
+        print(f"{r['grasps'][:33]:<34}{r['variant']:<21}{r['n']:>4}{r['grasps_per_s']:>10.2f}"
+              f"{r['success_rate']:>9.2f}{r['grasp_agreement']:>7.3f}"
+              f"{r['direction_agreement']:>10.4f}{r['directions_compared']:>6}{r['settled']:>8}")
     for c in compiles:
         print(
             f"MJX compile {c['hand']:<38} {c.get('compile_s') or float('nan'):7.1f} s  "

@@ -54,6 +54,10 @@ def _add_synthesize(sub: Any) -> None:
     p.add_argument("--out", default="grasps.npz", help="output .npz (JSON sidecar beside it)")
     p.add_argument("--validate", choices=["auto", "mujoco", "mjx", "none"], default="auto",
                    help="physics validation backend (auto: MJX on an accelerator, MuJoCo C on CPU)")
+    p.add_argument("--settle-exit", action="store_true",
+                   help="C validation: pass a direction once the grasp has come to rest "
+                        "(0.4 s below 1 cm/s, under half the limits) instead of running "
+                        "the full 2 s; faster, not DexGraspBench's exact protocol")
     p.add_argument("--keep-all", action="store_true",
                    help="write every candidate with its labels, not only those that pass")
     p.add_argument("--picture", default=None,
@@ -108,6 +112,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         t1 = time.time()
         grasps = validate.validate_grasps(
             grasps, backend=backend, progress=not args.quiet,
+            settle_exit=args.settle_exit and backend == "mujoco",
             convex_method="hull" if args.collision == "mesh" else args.collision)
         t_val = time.time() - t1
         ok = grasps.extras["valid/success"].astype(bool)
@@ -175,6 +180,10 @@ def _add_validate(sub: Any) -> None:
     p.add_argument("file", help="grasp .npz file")
     p.add_argument("--backend", choices=["mujoco", "mjx"], default="mujoco")
     p.add_argument("--out", default=None, help="output file (default: overwrite FILE with labels)")
+    p.add_argument("--settle-exit", action="store_true",
+                   help="C backend: pass a direction once the grasp has come to rest "
+                        "(0.4 s below 1 cm/s, under half the limits) instead of running "
+                        "the full 2 s; faster, not DexGraspBench's exact protocol")
     p.add_argument("--quiet", action="store_true")
 
 
@@ -186,8 +195,11 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     # Validate with the collision shape the grasps were synthesized against.
     settings = (grasps.meta or {}).get("settings") or {}
     method = settings.get("object_collision") or "hull"
+    if args.settle_exit and args.backend != "mujoco":
+        print("error: --settle-exit needs --backend mujoco", file=sys.stderr)
+        return 2
     grasps = validate.validate_grasps(grasps, backend=args.backend, progress=not args.quiet,
-                                      convex_method=method)
+                                      convex_method=method, settle_exit=args.settle_exit)
     ok = grasps.extras["valid/success"].astype(bool)
     out = args.out or args.file
     io.save_grasps(out, grasps)

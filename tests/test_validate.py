@@ -214,6 +214,36 @@ def test_shared_closing_phase_is_bit_identical_to_rerunning_it():
         np.testing.assert_array_equal(a["rot"], b["rot"])
 
 
+def test_settle_exit_stops_resting_grasps_early_and_keeps_the_verdicts():
+    from jaxgrasp.validate import SETTLE_TIME
+
+    # Caged (holds), loose (slides out), far (nothing touches).
+    gs = jaw_grasps([0.035] * 3, [0.02, 0.03, 0.02], [0.01, 0.03, 0.01])
+    far = jaw_grasps(0.035, 0.02, 0.01, wrist=(0, 0, -0.5))
+    gs = GraspSet(**{**gs.__dict__,
+                     "pregrasp_qpos": np.r_[gs.pregrasp_qpos[:2], far.pregrasp_qpos],
+                     "grasp_qpos": np.r_[gs.grasp_qpos[:2], far.grasp_qpos],
+                     "squeeze_qpos": np.r_[gs.squeeze_qpos[:2], far.squeeze_qpos]})
+    full = validate_grasps(gs, workers=2).extras
+    fast = validate_grasps(gs, workers=2, settle_exit=True)
+    e = fast.extras
+    assert full["valid/success"].tolist() == [True, False, False]
+    np.testing.assert_array_equal(e["valid/success"], full["valid/success"])
+    np.testing.assert_array_equal(e["valid/direction_pass"], full["valid/direction_pass"])
+    assert np.all(np.isnan(full["valid/settled_s"]))
+    # The caged box is at rest: every direction stops early, after at least SETTLE_TIME.
+    t = e["valid/settled_s"][0]
+    assert np.all(np.isfinite(t)), t
+    assert np.all(t >= SETTLE_TIME - 1e-9) and np.all(t < PROTOCOL.test_steps * PROTOCOL.timestep)
+    # Failing directions never settle (the object is on its way out).
+    assert np.all(np.isnan(e["valid/settled_s"][1:][~e["valid/direction_pass"][1:]]))
+    # Its displacement up to the exit is what the full run saw by then: small.
+    assert np.all(e["valid/displacement"][0] < 0.5 * PROTOCOL.max_displacement)
+    assert fast.meta["validation"]["settle_exit"] is True
+    with pytest.raises(ValueError, match="C backend"):
+        validate_grasps(gs, backend="mjx", settle_exit=True)
+
+
 def test_progress_labels_roundtrip_and_summary(tmp_path):
     gs = jaw_grasps([0.035] * 3, [0.02, 0.02, 0.03], [0.01, 0.012, 0.03])
     seen = []

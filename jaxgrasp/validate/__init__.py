@@ -18,6 +18,7 @@ A grasp counts only if it holds in physics. For each grasp of a `GraspSet`:
 
 Labels are written as extras: ``valid/success`` (N,), ``valid/displacement`` (N, 6),
 ``valid/rotation_deg`` (N, 6) (max over the checks run; NaN where not run),
+``valid/settled_s`` (N, 6) (test time at which a settle exit stopped; NaN otherwise),
 ``valid/direction_pass`` (N, 6), ``valid/pregrasp_penetration`` (N,),
 ``valid/penetration_depth`` (N,) (max hand-object depth at the grasp configuration),
 ``valid/contact_links`` (N,) (hand bodies touching the object after the squeeze),
@@ -35,6 +36,10 @@ Deviations from DexGraspBench (measured in experiments/bench_validation.py and t
   MJX cannot collide with the object (cylinder -> capsule, ellipsoid -> box; a cylinder
   object -> its 24-gon prism hull), listed in ``meta["validation"]["substitutions"]``.
 - A test stops at the first check that exceeds a threshold (the verdict cannot change).
+- Opt-in (``settle_exit=True``, C backend, off by default): a direction also stops,
+  passed, once the scene has been at rest for 0.4 s with the object under half the
+  limits (``valid/settled_s`` says when). This one can change a verdict in principle;
+  on 1,824 measured directions it changed none (experiments/bench_validation.py).
 - Mesh objects collide through their convex hull by default (``convex_method="hull"``);
   ``"coacd"`` gives DexGraspBench's convex decomposition when the optional package is
   installed (it was not on the development machine).
@@ -58,6 +63,7 @@ from ._protocol import (
     joint_targets_to_ctrl,
     make_plan,
 )
+from ._mujoco import SETTLE_SPEED, SETTLE_TIME
 from ._scene import Scene, build_scene
 
 __all__ = [
@@ -72,6 +78,8 @@ __all__ = [
     "grasps_by_closing",
     "joint_targets_to_ctrl",
     "trace_grasp",
+    "SETTLE_SPEED",
+    "SETTLE_TIME",
 ]
 
 BACKENDS = ("mujoco", "mjx")
@@ -111,6 +119,7 @@ def validate_grasps(
     noslip_iterations: int | None = None,
     share_closing: bool = True,
     stop_at_first_failure: bool = False,
+    settle_exit: bool = False,
     batch_size: int = 16,
     progress: bool | Callable[[int, int], None] | None = None,
     protocol: Protocol = PROTOCOL,
@@ -129,6 +138,11 @@ def validate_grasps(
         share_closing: run the direction-independent closing phase once per grasp.
         stop_at_first_failure: C backend: skip the remaining directions of a failed
             grasp (their labels become NaN; the verdict is the same).
+        settle_exit: C backend, opt-in deviation from DexGraspBench: a direction
+            passes as soon as the scene has come to rest (all speeds below
+            `SETTLE_SPEED` for `SETTLE_TIME`) with the object under half the
+            displacement and rotation limits, instead of running the full 2 s. About
+            1.5-2x faster; ``valid/settled_s`` records when each direction stopped.
         batch_size: MJX chunk size (grasps per jitted call; x 6 environments).
         progress: ``True`` for a text bar on stderr, or ``fn(done, total)``.
         protocol: protocol constants.
@@ -148,6 +162,11 @@ def validate_grasps(
         raise ValueError(
             f"unknown validation backend {backend!r}; use one of {BACKENDS}"
         )
+    if settle_exit and backend != "mujoco":
+        raise ValueError(
+            "settle_exit is an option of the C backend (backend='mujoco'); MJX runs "
+            "every environment for the full test in one batch"
+        )
     if not isinstance(gs, GraspSet):
         raise TypeError(f"validate_grasps takes a GraspSet, got {type(gs).__name__}")
     N = len(gs)
@@ -155,6 +174,7 @@ def validate_grasps(
         success=np.zeros(N, bool),
         displacement=np.full((N, 6), np.nan),
         rotation_deg=np.full((N, 6), np.nan),
+        settled_s=np.full((N, 6), np.nan),
         direction_pass=np.zeros((N, 6), bool),
         pregrasp_penetration=np.zeros(N),
         penetration_depth=np.zeros(N),
@@ -205,6 +225,7 @@ def validate_grasps(
                 workers=workers,
                 share_closing=share_closing,
                 stop_at_first_failure=stop_at_first_failure,
+                settle_exit=settle_exit,
                 progress=prog,
             )
             labels = _stack(res)
@@ -236,6 +257,7 @@ def validate_grasps(
             else (2 if noslip_iterations is None else noslip_iterations)
         ),
         share_closing=share_closing,
+        settle_exit=bool(settle_exit and backend == "mujoco"),
         substitutions=subs,
         convex_method=convex_method,
         seconds=elapsed,
@@ -261,6 +283,7 @@ def _stack(res: list[dict]) -> dict[str, np.ndarray]:
     return dict(
         displacement=np.stack([r["disp"] for r in res]),
         rotation_deg=np.stack([r["rot"] for r in res]),
+        settled_s=np.stack([r["settled_s"] for r in res]),
         pregrasp_penetration=np.array([r["pre_pen"] for r in res]),
         penetration_depth=np.array([r["pen"] for r in res]),
         contact_links=np.array([r["links"] for r in res], np.int64),

@@ -18,7 +18,18 @@ import numpy as np
 from ._protocol import DIRECTIONS, Plan, rotation_deg
 from ._scene import DIVERGED_DISTANCE, Scene
 
-__all__ = ["run_mujoco", "contact_report", "trace_grasp"]
+__all__ = ["run_mujoco", "contact_report", "trace_grasp", "SETTLE_SPEED", "SETTLE_TIME"]
+
+# Settle exit (opt-in, not part of DexGraspBench): a direction passes early once every
+# velocity of the scene (object, hand root, joints) has stayed below SETTLE_SPEED (m/s or
+# rad/s) for SETTLE_TIME seconds while the object's largest displacement and rotation so
+# far are below half the protocol's limits. Under a constant test force and fixed
+# targets the grasp then sits in a quasi-static equilibrium: crawling at the threshold
+# speed for the rest of the 2 s would still move the object only ~1.6 cm.
+# experiments/bench_validation.py measures the label agreement with the full protocol.
+SETTLE_SPEED = 0.01
+SETTLE_TIME = 0.4
+_SETTLE_CHUNK = 10  # steps between velocity samples
 
 
 def contact_report(scene: Scene, d) -> tuple[float, int]:
@@ -79,8 +90,20 @@ def _close(scene: Scene, plan: Plan, i: int, d) -> bool:
     return not _diverged(scene, d, plan.obj_pos0[i])
 
 
-def _test(scene: Scene, plan: Plan, i: int, d, direction: np.ndarray, early_exit: bool):
-    """Apply the test force in ``d`` (closed state); -> (disp, rot, diverged)."""
+def _test(
+    scene: Scene,
+    plan: Plan,
+    i: int,
+    d,
+    direction: np.ndarray,
+    early_exit: bool,
+    settle_exit: bool = False,
+):
+    """Apply the test force in ``d`` (closed state); -> (disp, rot, diverged, t_exit).
+
+    Displacement and rotation are the maxima over the protocol's check points.
+    ``t_exit`` is the test time (s) at which a settled direction stopped, else NaN.
+    """
     import mujoco
 
     m = scene.model
@@ -90,15 +113,32 @@ def _test(scene: Scene, plan: Plan, i: int, d, direction: np.ndarray, early_exit
     d.xfrc_applied[scene.obj_body, :3] = p.force_per_mass * mass * direction
     a = scene.obj_qadr
     disp = rot = 0.0
-    for _ in range(p.n_checks):
-        mujoco.mj_step(m, d, nstep=p.steps_per_check)
+    chunk = _SETTLE_CHUNK if p.steps_per_check % _SETTLE_CHUNK == 0 else p.steps_per_check
+    need = int(np.ceil(SETTLE_TIME / m.opt.timestep))
+    quiet = 0  # steps since the scene last moved faster than SETTLE_SPEED (sampled)
+    for c in range(p.n_checks):
+        if settle_exit:
+            for _ in range(p.steps_per_check // chunk):
+                mujoco.mj_step(m, d, nstep=chunk)
+                fast = not np.all(np.abs(d.qvel) < SETTLE_SPEED)  # NaN counts as fast
+                quiet = 0 if fast else quiet + chunk
+        else:
+            mujoco.mj_step(m, d, nstep=p.steps_per_check)
         if _diverged(scene, d, plan.obj_pos0[i]):
-            return np.inf, np.inf, True
+            return np.inf, np.inf, True, np.nan
         disp = max(disp, float(np.linalg.norm(d.qpos[a : a + 3] - plan.obj_pos0[i])))
         rot = max(rot, float(rotation_deg(plan.obj_quat0[i], d.qpos[a + 3 : a + 7])))
         if early_exit and (disp >= p.max_displacement or rot >= p.max_rotation_deg):
             break
-    return disp, rot, False
+        if (
+            settle_exit
+            and c + 1 < p.n_checks
+            and quiet >= need
+            and disp < 0.5 * p.max_displacement
+            and rot < 0.5 * p.max_rotation_deg
+        ):
+            return disp, rot, False, (c + 1) * p.steps_per_check * m.opt.timestep
+    return disp, rot, False, np.nan
 
 
 def run_one(
@@ -111,6 +151,7 @@ def run_one(
     share_closing: bool = True,
     early_exit: bool = True,
     stop_at_first_failure: bool = False,
+    settle_exit: bool = False,
 ) -> dict:
     """Validate grasp ``i`` of ``plan`` with two scratch MjData; returns its labels."""
     import mujoco
@@ -120,6 +161,7 @@ def run_one(
     out = dict(
         disp=np.full(6, np.nan),
         rot=np.full(6, np.nan),
+        settled_s=np.full(6, np.nan),
         diverged=False,
         pre_pen=0.0,
         pen=0.0,
@@ -145,8 +187,10 @@ def run_one(
         elif not _close(scene, plan, i, d_test):
             out["diverged"], out["status"] = True, "diverged"
             return out
-        disp, rot, div = _test(scene, plan, i, d_test, direction, early_exit)
-        out["disp"][k], out["rot"][k] = disp, rot
+        disp, rot, div, t_exit = _test(
+            scene, plan, i, d_test, direction, early_exit, settle_exit
+        )
+        out["disp"][k], out["rot"][k], out["settled_s"][k] = disp, rot, t_exit
         if div:
             out["diverged"], out["status"] = True, "diverged"
             return out
@@ -165,6 +209,7 @@ def run_mujoco(
     share_closing: bool = True,
     early_exit: bool = True,
     stop_at_first_failure: bool = False,
+    settle_exit: bool = False,
     progress=None,
 ) -> list[dict]:
     """Run the protocol for every grasp of ``plan`` on ``workers`` threads."""
@@ -192,6 +237,7 @@ def run_mujoco(
                 share_closing=share_closing,
                 early_exit=early_exit,
                 stop_at_first_failure=stop_at_first_failure,
+                settle_exit=settle_exit,
             )
             if progress is not None:
                 progress(1)
