@@ -47,6 +47,7 @@ from .kinematics import joint_torques as joint_torques
 from .kinematics import site_poses as site_poses
 from .kinematics import contact_jacobians as contact_jacobians
 from .kinematics import fk_and_jacobians as fk_and_jacobians
+from .kinematics import fk_and_jacobians_batch_minor as fk_and_jacobians_batch_minor
 from .ik import IKResult as IKResult
 from .ik import solve_ik as solve_ik
 from .dh import dh_forward as dh_forward

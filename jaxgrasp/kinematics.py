@@ -33,6 +33,7 @@ __all__ = [
     "point_jacobian",
     "contact_jacobians",
     "fk_and_jacobians",
+    "fk_and_jacobians_batch_minor",
     "spatial_jacobian",
     "body_jacobian",
     "joint_torques",
@@ -448,6 +449,70 @@ def fk_and_jacobians(
         (T (..., n_bodies, 4, 4), x_world (..., K, 3), J (..., K, 6, n_joints)).
     """
     return _points_pass(hand, q, bodies, points, T_world_root, local, with_poses=True)
+
+
+def fk_and_jacobians_batch_minor(
+    hand: HandModel,
+    qT: jax.Array,
+    bodies: Sequence[int | str],
+    points: jax.Array,
+    T_world_root: jax.Array | None = None,
+    *,
+    local: bool = True,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """`fk_and_jacobians` in the batch-minor layout the kernels use internally.
+
+    For large flat batches whose consumer can take the batch as the last axis, this
+    skips the two transposes of the batch-leading API (about half its time at batch
+    4096, experiments/bench_kinematics.py). The numbers are the same.
+
+    Args:
+        hand: the hand model.
+        qT: (n_joints, B) joint values, the batch last.
+        bodies: K static body names/indices, one per point.
+        points: (K, 3) or (K, 3, B) points in their body's frame (``local=True``) or
+            in world coordinates.
+        T_world_root: None, (4, 4), or (4, 4, B) wrist poses.
+
+    Returns:
+        (F (n_bodies, 3, 4, B) world poses as [R | p] blocks in `hand.body_names` order,
+        x_world (K, 3, B), J (K, 6, n_joints, B)).
+    """
+    if not isinstance(hand, HandModel):
+        raise TypeError(f"expected a HandModel, got {type(hand).__name__}")
+    qT = jnp.asarray(qT)
+    if not jnp.issubdtype(qT.dtype, jnp.floating):
+        qT = qT.astype(hand.joint_twists.dtype)
+    n = hand.n_joints
+    if qT.ndim != 2 or qT.shape[0] != n:
+        raise ValueError(
+            f"qT must have shape ({n}, B) (joints first, batch last) for hand "
+            f"{hand.name!r}, got {qT.shape}"
+        )
+    B = qT.shape[1]
+    idx = [_static_index(hand, b, "body") for b in bodies]
+    K = len(idx)
+    x = jnp.asarray(points, qT.dtype)
+    if x.shape == (K, 3):
+        x = x[:, :, None]
+    if x.ndim != 3 or x.shape[:2] != (K, 3) or x.shape[2] not in (1, B):
+        raise ValueError(f"points must have shape ({K}, 3) or ({K}, 3, {B}), got {x.shape}")
+    T2 = None
+    if T_world_root is not None:
+        T2 = jnp.asarray(T_world_root, qT.dtype)
+        if T2.shape == (4, 4):
+            T2 = jnp.broadcast_to(T2[:, :, None], (4, 4, B))
+        if T2.shape != (4, 4, B):
+            raise ValueError(f"T_world_root must be (4, 4) or (4, 4, {B}), got {T2.shape}")
+    hand = hand if hand.joint_twists.dtype == qT.dtype else hand.astype(qT.dtype)
+    chain = _Chain(hand, qT, T2)
+    F = chain.body_frames()
+    if local:
+        Fk = jnp.concatenate([F[b: b + 1] for b in idx], axis=0)
+        x = _rot(Fk, x) + Fk[:, :, 3, :]
+    else:
+        x = jnp.broadcast_to(x, (K, 3, B))
+    return F, x, chain.point_columns(idx, x)
 
 
 def spatial_jacobian(

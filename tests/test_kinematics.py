@@ -303,6 +303,40 @@ def test_fk_and_jacobians_equals_separate_calls(chain_hand):
     np.testing.assert_allclose(x, ref, atol=1e-14)
 
 
+@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+def test_batch_minor_layout_equals_batch_leading(chain_hand, dtype):
+    hand = chain_hand.astype(dtype)
+    rng = np.random.default_rng(11)
+    B = 6
+    q = jnp.asarray(_random_q(hand, rng, B), dtype)
+    T = jnp.asarray(_random_wrist(rng, B), dtype)
+    bodies = (hand.n_bodies - 1, 2)
+    pts = jnp.asarray(rng.normal(size=(2, 3)) * 0.05, dtype)
+    tol = 1e-14 if dtype == jnp.float64 else 1e-6
+    for wrist in (None, T, T[0]):
+        X, x, J = jg.fk_and_jacobians(hand, q, bodies, pts, wrist)
+        wT = None if wrist is None else (jnp.moveaxis(wrist, 0, -1) if wrist.ndim == 3 else wrist)
+        F, xT, JT = jax.jit(jg.fk_and_jacobians_batch_minor, static_argnums=2)(
+            hand, q.T, bodies, pts, wT)
+        assert F.shape == (hand.n_bodies, 3, 4, B) and F.dtype == dtype
+        np.testing.assert_allclose(np.moveaxis(np.asarray(F), -1, 0), np.asarray(X)[:, :, :3],
+                                   atol=tol)
+        np.testing.assert_allclose(np.moveaxis(np.asarray(xT), -1, 0), x, atol=tol)
+        np.testing.assert_allclose(np.moveaxis(np.asarray(JT), -1, 0), J, atol=tol)
+    # World points, one per configuration.
+    xw = jnp.asarray(rng.normal(size=(B, 2, 3)), dtype)
+    _, J = contact_jacobians(hand, q, bodies, xw)
+    _, _, JT = jg.fk_and_jacobians_batch_minor(hand, q.T, bodies, jnp.moveaxis(xw, 0, -1),
+                                               local=False)
+    np.testing.assert_allclose(np.moveaxis(np.asarray(JT), -1, 0), J, atol=tol)
+    with pytest.raises(ValueError, match=r"joints first, batch last"):
+        jg.fk_and_jacobians_batch_minor(hand, q, bodies, pts)
+    with pytest.raises(ValueError, match="points must have shape"):
+        jg.fk_and_jacobians_batch_minor(hand, q.T, bodies, pts[:1])
+    with pytest.raises(ValueError, match="T_world_root"):
+        jg.fk_and_jacobians_batch_minor(hand, q.T, bodies, pts, T[:2])
+
+
 def test_wrist_broadcasts_against_configurations(chain_hand):
     hand = chain_hand
     rng = np.random.default_rng(6)
