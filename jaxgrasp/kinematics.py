@@ -32,6 +32,7 @@ __all__ = [
     "site_poses",
     "point_jacobian",
     "contact_jacobians",
+    "point_jacobians_at",
     "fk_and_jacobians",
     "fk_and_jacobians_batch_minor",
     "spatial_jacobian",
@@ -429,6 +430,63 @@ def contact_jacobians(
     """
     _, X, J = _points_pass(hand, q, bodies, points, T_world_root, local, with_poses=False)
     return X, J
+
+
+def point_jacobians_at(
+    hand: HandModel,
+    q: jax.Array,
+    bodies: jax.Array,
+    points: jax.Array,
+    T_world_root: jax.Array | None = None,
+) -> jax.Array:
+    """Jacobians of world points on bodies chosen at run time (traced indices).
+
+    `contact_jacobians` takes static body names, so a new assignment of contacts to
+    links means a new trace; here the body of each point is data (as when contacts
+    switch links during synthesis), at the price of computing every joint's twist.
+
+    Args:
+        q: (..., n_joints).
+        bodies: (..., K) integer body indices (`hand.body_names` order).
+        points: (..., K, 3) world points, each rigidly attached to its body.
+        T_world_root: optional (..., 4, 4) wrist pose.
+
+    Returns:
+        (..., K, 6, n_joints): as `point_jacobian`, per point.
+    """
+    bodies = jnp.asarray(bodies)
+    if not jnp.issubdtype(bodies.dtype, jnp.integer):
+        raise TypeError(f"bodies must be integer body indices, got dtype {bodies.dtype}")
+    K = bodies.shape[-1] if bodies.ndim else 0
+    pts = jnp.asarray(points)
+    if bodies.ndim < 1 or pts.ndim < 2 or pts.shape[-2:] != (K, 3):
+        raise ValueError(
+            f"points must have shape (..., K, 3) and bodies (..., K), got {pts.shape} "
+            f"and {bodies.shape}"
+        )
+    batch, q2, T2, (x, bi), hand = _prepare(
+        hand, q, T_world_root, [(pts, 2), (bodies.astype(jnp.float32), 1)]
+    )
+    bi = bi.astype(jnp.int32)  # (K, B)
+    chain = _Chain(hand, q2, T2)
+    v, w = chain.joint_twists_world()  # (n, 3, B)
+    anc = np.zeros((hand.n_bodies, hand.n_joints))
+    for b in range(hand.n_bodies):
+        anc[b, list(hand.body_chain[b])] = 1.0
+    mask = jnp.asarray(anc, q2.dtype)[jnp.clip(bi, 0, hand.n_bodies - 1)]  # (K, B, n)
+    mask = jnp.moveaxis(mask, 1, -1)[:, None]  # (K, 1, n, B)
+    v, w = jnp.swapaxes(v, 0, 1)[None], jnp.swapaxes(w, 0, 1)[None]  # (1, 3, n, B)
+    xk = x[:, :, None, :]  # (K, 3, 1, B)
+    lin = jnp.concatenate(
+        [
+            v[:, 0:1] + w[:, 1:2] * xk[:, 2:3] - w[:, 2:3] * xk[:, 1:2],
+            v[:, 1:2] + w[:, 2:3] * xk[:, 0:1] - w[:, 0:1] * xk[:, 2:3],
+            v[:, 2:3] + w[:, 0:1] * xk[:, 1:2] - w[:, 1:2] * xk[:, 0:1],
+        ],
+        axis=1,
+    )
+    J = jnp.concatenate([lin, jnp.broadcast_to(w, lin.shape)], axis=1) * mask
+    return jnp.moveaxis(J, -1, 0).reshape(*batch, K, 6, hand.n_joints)
 
 
 def fk_and_jacobians(

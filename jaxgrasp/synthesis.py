@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 import time
 import warnings
@@ -58,7 +59,7 @@ from . import geometry as _geometry
 from . import lie
 from .energy import TERMS, EnergyWeights, GraspProblem, _points_world, energy_terms, total_energy
 from .hand import HandModel, load_hand
-from .kinematics import contact_jacobians, forward_kinematics
+from .kinematics import forward_kinematics, point_jacobians_at
 
 __all__ = [
     "SynthesisConfig",
@@ -176,11 +177,19 @@ def build_problem(
 
     Args:
         hand_spec: anything `load_hand` accepts.
-        obj: an `ObjectModel` (`jaxgrasp.geometry.load_object`).
+        obj: an `ObjectModel` (`jaxgrasp.geometry.load_object`), or a spec string
+            that `load_object` accepts (mesh path, ``sphere:r``, a built-in name).
 
     Returns:
         (problem, info): info holds the canonical posture and the hand's approach frame.
     """
+    if isinstance(obj, (str, os.PathLike)):
+        obj = _geometry.load_object(os.fspath(obj))
+    elif not isinstance(obj, _geometry.ObjectModel):
+        raise TypeError(
+            f"obj must be an ObjectModel (jaxgrasp.geometry.load_object) or an object "
+            f"spec string, got {type(obj).__name__}"
+        )
     hand = hand_spec if isinstance(hand_spec, HandModel) else load_hand(hand_spec)
     if config.object_collision is not None:
         obj = _geometry.collision_object(obj, config.object_collision)
@@ -567,6 +576,9 @@ def _squeeze_forces(problem, x, n_in, config) -> np.ndarray:
     return np.where(ok[:, None, None], fw, plain)
 
 
+_jit_point_jacobians_at = jax.jit(point_jacobians_at)
+
+
 def _pregrasp_and_squeeze(problem, state, x, n_in, config):
     hand = problem.hand
     bodies = np.asarray(problem.cand_body)[np.asarray(state.contact_idx)]  # (B, K)
@@ -578,9 +590,11 @@ def _pregrasp_and_squeeze(problem, state, x, n_in, config):
     kp = _joint_gains(hand)
     lower, upper = np.asarray(hand.joint_lower), np.asarray(hand.joint_upper)
     f_sq = _squeeze_forces(problem, np.asarray(x, np.float64), np.asarray(n_in, np.float64), config)
-    for b in range(B):  # small per-grasp linear algebra; the Jacobians share one call
-        _, J = contact_jacobians(hand, q[b], tuple(int(i) for i in bodies[b]), x[b], T[b])
-        Jl = np.asarray(J)[:, :3, :]  # (K, 3, n)
+    # One batched call (bodies are data): a per-grasp contact_jacobians with static
+    # bodies re-traced for every new contact assignment (3 s per 64 grasps).
+    J_all = np.asarray(_jit_point_jacobians_at(hand, q, bodies, np.asarray(x, q.dtype), T))
+    for b in range(B):  # small per-grasp linear algebra
+        Jl = J_all[b, :, :3, :]  # (K, 3, n)
         A = np.einsum("ki,kin->kn", n_in[b], Jl)  # normal rows: d(normal motion)/dq
         dq_open = np.linalg.pinv(A) @ (-config.pregrasp_distance * np.ones(K))
         q_pre[b] = np.clip(q[b] + dq_open, lower, upper)

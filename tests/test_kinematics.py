@@ -337,6 +337,25 @@ def test_batch_minor_layout_equals_batch_leading(chain_hand, dtype):
         jg.fk_and_jacobians_batch_minor(hand, q.T, bodies, pts, T[:2])
 
 
+def test_point_jacobians_at_traced_bodies_equal_static_ones(chain_hand):
+    hand = chain_hand
+    rng = np.random.default_rng(12)
+    B, K = 4, 3
+    q = _random_q(hand, rng, B)
+    T = _random_wrist(rng, B)
+    bodies = rng.integers(0, hand.n_bodies, size=(B, K))
+    x = rng.normal(size=(B, K, 3)) * 0.1
+    J = jax.jit(jg.kinematics.point_jacobians_at)(hand, q, bodies, x, T)
+    assert J.shape == (B, K, 6, hand.n_joints)
+    for b in range(B):  # the loop of single static calls is the oracle
+        _, Jb = contact_jacobians(hand, q[b], tuple(int(i) for i in bodies[b]), x[b], T[b])
+        np.testing.assert_allclose(J[b], Jb, atol=1e-14)
+    with pytest.raises(TypeError, match="integer body indices"):
+        jg.kinematics.point_jacobians_at(hand, q, bodies.astype(float), x, T)
+    with pytest.raises(ValueError, match=r"\(\.\.\., K, 3\)"):
+        jg.kinematics.point_jacobians_at(hand, q, bodies, x[:, :2], T)
+
+
 def test_wrist_broadcasts_against_configurations(chain_hand):
     hand = chain_hand
     rng = np.random.default_rng(6)

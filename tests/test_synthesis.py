@@ -290,3 +290,10 @@ def test_nearest_contacts(problem):
     # The pose is untouched, and a second call changes nothing.
     np.testing.assert_array_equal(out.q, st.q)
     np.testing.assert_array_equal(nearest_contacts(prob, out).contact_idx, idx)
+
+
+def test_build_problem_takes_an_object_spec_and_rejects_other_types(problem):
+    p2, _ = build_problem("allegro", "sphere:0.035", CONFIG)
+    np.testing.assert_array_equal(np.asarray(p2.object_points), np.asarray(problem[0].object_points))
+    with pytest.raises(TypeError, match="ObjectModel"):
+        build_problem("allegro", 0.035, CONFIG)
