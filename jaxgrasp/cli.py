@@ -62,6 +62,9 @@ def _add_synthesize(sub: Any) -> None:
                    help="write every candidate with its labels, not only those that pass")
     p.add_argument("--picture", default=None,
                    help="PNG of the best grasps (default: <out>.png; 'none' to skip)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run: finished chunks are kept in "
+                        "<out>.partial.npz while it runs and are loaded instead of recomputed")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -79,7 +82,12 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
     config = SynthesisConfig(**overrides)
     t0 = time.time()
     obj = geometry.load_object(args.object, scale=args.scale)
-    res = synthesize(args.hand, obj, config, progress=not args.quiet)
+    partial = args.out + ".partial.npz"
+    if os.path.exists(partial) and not args.resume:
+        print(f"note: starting over; {partial} holds an interrupted run "
+              "(--resume continues it)", file=sys.stderr)
+        os.unlink(partial)
+    res = synthesize(args.hand, obj, config, progress=not args.quiet, checkpoint=partial)
     t_synth = time.time() - t0
     n = config.num
     status = res["status"]
@@ -94,7 +102,8 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         squeeze_qpos=res["squeeze_qpos"], extras=extras,
         meta={"command": "synthesize", "hand": args.hand, "object": args.object,
               "settings": res["info"]["config"], "versions": _versions(),
-              "synthesis_seconds": t_synth},
+              "synthesis_seconds": t_synth,
+              "resumed_chunks": res["info"]["resumed_chunks"]},
     )
     rows = [
         ("candidates", n),
@@ -123,6 +132,8 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         grasps = grasps.select(status == 0)
     rows.append(("written", len(grasps)))
     io.save_grasps(args.out, grasps)
+    if os.path.exists(partial):
+        os.unlink(partial)
     print(_table(rows, [("synthesis", t_synth), ("validation", t_val)]))
     print(f"wrote {args.out} ({len(grasps)} grasps) and {args.out}.json")
     picture = args.picture or (os.path.splitext(args.out)[0] + ".png")

@@ -68,6 +68,7 @@ __all__ = [
     "initialize",
     "optimize",
     "finalize",
+    "CheckpointMismatch",
     "synthesize",
     "ClosedLoopWarning",
 ]
@@ -677,26 +678,51 @@ def synthesize(
     config: SynthesisConfig = SynthesisConfig(),
     *,
     progress: bool = True,
+    checkpoint: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
     """Synthesize ``config.num`` grasps; returns per-grasp arrays and run information.
 
     Candidates are optimized in chunks of ``config.batch_size`` (the last chunk padded, so
-    every chunk has the same compiled shape). Deterministic given ``config.seed``.
+    every chunk has the same compiled shape). Deterministic given ``config.seed``: chunk
+    ``c`` depends only on the seed and ``c``.
+
+    Args:
+        checkpoint: optional ``.npz`` path. After each chunk the finished chunks are
+            written there (atomically); a later call with the same hand, object and
+            config loads them and computes only the missing chunks, with results
+            identical to an uninterrupted run. A checkpoint from other settings is an
+            error (`CheckpointMismatch`), never silently mixed in.
     """
     problem, info = build_problem(hand_spec, obj, config)
     _warn_closed_loops(problem.hand)
     B = min(config.batch_size, config.num)
     n_chunks = math.ceil(config.num / B)
+    run_key = _run_key(hand_spec, problem, config)
+    done: dict[int, tuple[dict[str, np.ndarray], np.ndarray]] = {}
+    if checkpoint is not None:
+        done = _load_checkpoint(checkpoint, run_key, n_chunks)
+        if done and progress:
+            sys.stderr.write(
+                f"resuming: {len(done)} of {n_chunks} chunks loaded from {os.fspath(checkpoint)}\n"
+            )
+    resumed = sorted(done)
     results: list[dict[str, np.ndarray]] = []
     curves = []
     t_start = time.time()
     for c in range(n_chunks):
+        if c in done:
+            results.append(done[c][0])
+            curves.append(done[c][1])
+            continue
         state = initialize(problem, info, B, config, seed=config.seed * 100003 + c)
         key = jax.random.key(config.seed * 100003 + c)
         bar = _Progress(config.steps + config.polish_steps, f"chunk {c + 1}/{n_chunks}", enabled=progress)
         state, curve = optimize(problem, state, config, key, progress=bar)
         results.append(finalize(problem, state, config))
-        curves.append(curve)
+        curves.append(np.asarray(curve))
+        done[c] = (results[-1], curves[-1])
+        if checkpoint is not None:
+            _save_checkpoint(checkpoint, run_key, done)
     out = {k: np.concatenate([r[k] for r in results])[: config.num] for k in results[0]}
     out["energy_curve"] = np.stack(curves)
     out["info"] = {
@@ -704,9 +730,78 @@ def synthesize(
         "approach": info["approach"].tolist(),
         "grasp_centre": info["grasp_centre"].tolist(),
         "config": _config_dict(config),
+        "resumed_chunks": resumed,
     }
     out["problem"] = problem
     return out
+
+
+class CheckpointMismatch(ValueError):
+    """A synthesis checkpoint was written by a run with other settings."""
+
+
+def _run_key(hand_spec: Any, problem: GraspProblem, config: SynthesisConfig) -> str:
+    """Content key of a run: hand, object and every setting (JSON, hashed)."""
+    import hashlib
+    import json
+
+    o = problem.obj
+    hand = hand_spec if isinstance(hand_spec, str) else problem.hand.source
+    ident = {
+        "hand": str(hand),
+        "joints": list(problem.hand.joint_names),
+        "object": [o.kind, o.source, o.scale, o.mesh_hash,
+                   np.asarray(o.params).round(12).tolist(), np.asarray(o.pose).round(12).tolist()],
+        "config": _config_dict(config),
+        "format": 1,
+    }
+    blob = json.dumps(ident, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()
+
+
+def _save_checkpoint(path, run_key: str, done: dict) -> None:
+    from ._util import atomic_open
+
+    arrays: dict[str, np.ndarray] = {"__key__": np.array(run_key),
+                                     "__chunks__": np.array(sorted(done), np.int64)}
+    for c, (res, curve) in done.items():
+        for k, v in res.items():
+            arrays[f"c{c}/{k}"] = np.asarray(v)
+        arrays[f"c{c}/__curve__"] = np.asarray(curve)
+    with atomic_open(os.fspath(path)) as fh:
+        np.savez(fh, **arrays)
+
+
+def _load_checkpoint(path, run_key: str, n_chunks: int) -> dict:
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        return {}
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            key = str(z["__key__"])
+            chunks = [int(c) for c in z["__chunks__"]]
+            if key != run_key:
+                raise CheckpointMismatch(
+                    f"checkpoint {path!r} was written by a run with another hand, object "
+                    "or settings; delete it to start over, or rerun with the settings "
+                    "that wrote it"
+                )
+            done = {}
+            for c in chunks:
+                if c >= n_chunks:
+                    continue
+                pre = f"c{c}/"
+                res = {k[len(pre):]: z[k] for k in z.files
+                       if k.startswith(pre) and k != pre + "__curve__"}
+                done[c] = (res, z[pre + "__curve__"])
+            return done
+    except CheckpointMismatch:
+        raise
+    except Exception as e:  # truncated or foreign file
+        raise ValueError(
+            f"could not read synthesis checkpoint {path!r} ({type(e).__name__}: {e}); "
+            "delete it to start over"
+        ) from None
 
 
 class ClosedLoopWarning(UserWarning):

@@ -177,6 +177,8 @@ def test_cli_writes_a_grasp_file(tmp_path, capsys):
     assert len(gs) == 6 and gs.hand == "allegro"
     assert "energy/total" in gs.extras and "status" in gs.extras
     assert "exact force closure" in capsys.readouterr().out
+    assert not os.path.exists(str(out) + ".partial.npz")  # the checkpoint goes on success
+    assert gs.meta["resumed_chunks"] == []
 
 
 @pytest.mark.parametrize(
@@ -297,3 +299,41 @@ def test_build_problem_takes_an_object_spec_and_rejects_other_types(problem):
     np.testing.assert_array_equal(np.asarray(p2.object_points), np.asarray(problem[0].object_points))
     with pytest.raises(TypeError, match="ObjectModel"):
         build_problem("allegro", 0.035, CONFIG)
+
+
+def test_interrupted_run_resumes_from_its_checkpoint(sphere, run, tmp_path, monkeypatch):
+    import dataclasses
+
+    import jaxgrasp.synthesis as syn
+
+    cfg = dataclasses.replace(CONFIG, num=12)  # two chunks of the compiled batch size
+    ck = tmp_path / "run.partial.npz"
+    real = syn.finalize
+    calls = []
+
+    def dies_in_second_chunk(*a, **k):
+        if calls:
+            raise KeyboardInterrupt
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(syn, "finalize", dies_in_second_chunk)
+    with pytest.raises(KeyboardInterrupt):
+        synthesize("allegro", sphere, cfg, progress=False, checkpoint=ck)
+    with np.load(ck) as z:
+        assert z["__chunks__"].tolist() == [0]
+    counted = []
+    monkeypatch.setattr(syn, "finalize", lambda *a, **k: counted.append(1) or real(*a, **k))
+    res = synthesize("allegro", sphere, cfg, progress=False, checkpoint=ck)
+    assert len(counted) == 1 and res["info"]["resumed_chunks"] == [0]
+    monkeypatch.setattr(syn, "finalize", real)
+    fresh = synthesize("allegro", sphere, cfg, progress=False)
+    for k in ("grasp_qpos", "squeeze_qpos", "status", "energy/total", "energy_curve"):
+        np.testing.assert_array_equal(res[k], fresh[k])
+    np.testing.assert_array_equal(res["grasp_qpos"][:6], run["grasp_qpos"])  # chunk 0
+    with pytest.raises(syn.CheckpointMismatch, match="another hand, object or settings"):
+        synthesize("allegro", sphere, dataclasses.replace(cfg, seed=4), progress=False,
+                   checkpoint=ck)
+    ck.write_bytes(b"not an npz")
+    with pytest.raises(ValueError, match="could not read synthesis checkpoint"):
+        synthesize("allegro", sphere, cfg, progress=False, checkpoint=ck)
