@@ -119,8 +119,11 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         from . import validate
 
         t1 = time.time()
+        vpartial = args.out + ".valid.partial.npz"
+        if os.path.exists(vpartial) and not args.resume:
+            os.unlink(vpartial)
         grasps = validate.validate_grasps(
-            grasps, backend=backend, progress=not args.quiet,
+            grasps, backend=backend, progress=not args.quiet, checkpoint=vpartial,
             settle_exit=args.settle_exit and backend == "mujoco",
             convex_method="hull" if args.collision == "mesh" else args.collision)
         t_val = time.time() - t1
@@ -132,8 +135,9 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         grasps = grasps.select(status == 0)
     rows.append(("written", len(grasps)))
     io.save_grasps(args.out, grasps)
-    if os.path.exists(partial):
-        os.unlink(partial)
+    for f in (partial, args.out + ".valid.partial.npz"):
+        if os.path.exists(f):
+            os.unlink(f)
     print(_table(rows, [("synthesis", t_synth), ("validation", t_val)]))
     print(f"wrote {args.out} ({len(grasps)} grasps) and {args.out}.json")
     picture = args.picture or (os.path.splitext(args.out)[0] + ".png")
@@ -191,6 +195,9 @@ def _add_validate(sub: Any) -> None:
     p.add_argument("file", help="grasp .npz file")
     p.add_argument("--backend", choices=["mujoco", "mjx"], default="mujoco")
     p.add_argument("--out", default=None, help="output file (default: overwrite FILE with labels)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted validation from <out>.partial.npz "
+                        "(labels are kept there every 64 grasps while it runs)")
     p.add_argument("--settle-exit", action="store_true",
                    help="C backend: pass a direction once the grasp has come to rest "
                         "(0.4 s below 1 cm/s, under half the limits) instead of running "
@@ -209,11 +216,19 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     if args.settle_exit and args.backend != "mujoco":
         print("error: --settle-exit needs --backend mujoco", file=sys.stderr)
         return 2
-    grasps = validate.validate_grasps(grasps, backend=args.backend, progress=not args.quiet,
-                                      convex_method=method, settle_exit=args.settle_exit)
-    ok = grasps.extras["valid/success"].astype(bool)
     out = args.out or args.file
+    partial = out + ".partial.npz"
+    if os.path.exists(partial) and not args.resume:
+        print(f"note: starting over; {partial} holds an interrupted validation "
+              "(--resume continues it)", file=sys.stderr)
+        os.unlink(partial)
+    grasps = validate.validate_grasps(grasps, backend=args.backend, progress=not args.quiet,
+                                      convex_method=method, settle_exit=args.settle_exit,
+                                      checkpoint=partial)
+    ok = grasps.extras["valid/success"].astype(bool)
     io.save_grasps(out, grasps)
+    if os.path.exists(partial):
+        os.unlink(partial)
     pen = grasps.extras.get("valid/penetration_depth")
     rows = [("grasps", len(grasps)), ("hold in physics", int(ok.sum()))]
     print(_table(rows, [("validation", time.time() - t0)]))

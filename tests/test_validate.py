@@ -328,3 +328,38 @@ def test_mujoco_and_mjx_agree_on_50_grasps():
         c.extras["valid/status"] == "pregrasp_penetration",
         x.extras["valid/status"] == "pregrasp_penetration",
     )
+
+
+def test_interrupted_validation_resumes_from_its_checkpoint(tmp_path, monkeypatch):
+    import jaxgrasp.validate as V
+    from jaxgrasp.validate import _mujoco
+
+    monkeypatch.setattr(V, "_CHUNK_C", 2)
+    gs = jaw_grasps([0.035] * 5, [0.02, 0.03, 0.02, 0.025, 0.03], [0.01, 0.03, 0.012, 0.02, 0.03])
+    ref = validate_grasps(gs, workers=1).extras
+    ck = tmp_path / "v.partial.npz"
+    real = _mujoco.run_one
+    calls = []
+
+    def dies_on_third(*a, **k):
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(_mujoco, "run_one", dies_on_third)
+    with pytest.raises(KeyboardInterrupt):
+        validate_grasps(gs, workers=1, checkpoint=ck)
+    with np.load(ck) as z:
+        assert z["__done__"].tolist() == [True, True, False, False, False]
+    counted = []
+    monkeypatch.setattr(_mujoco, "run_one", lambda *a, **k: counted.append(1) or real(*a, **k))
+    e = validate_grasps(gs, workers=1, checkpoint=ck).extras
+    assert len(counted) == 3  # only the grasps not yet done
+    for k in ("valid/success", "valid/displacement", "valid/status", "valid/contact_links"):
+        np.testing.assert_array_equal(e[k], ref[k])
+    with pytest.raises(V.CheckpointMismatch, match="other grasps or settings"):
+        validate_grasps(gs, workers=1, checkpoint=ck, noslip_iterations=0)
+    ck.write_bytes(b"junk")
+    with pytest.raises(ValueError, match="could not read validation checkpoint"):
+        validate_grasps(gs, workers=1, checkpoint=ck)

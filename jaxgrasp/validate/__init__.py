@@ -47,6 +47,7 @@ Deviations from DexGraspBench (measured in experiments/bench_validation.py and t
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -80,9 +81,11 @@ __all__ = [
     "trace_grasp",
     "SETTLE_SPEED",
     "SETTLE_TIME",
+    "CheckpointMismatch",
 ]
 
 BACKENDS = ("mujoco", "mjx")
+_CHUNK_C = 64  # C-backend grasps between checkpoints
 
 
 class _Progress:
@@ -125,6 +128,7 @@ def validate_grasps(
     protocol: Protocol = PROTOCOL,
     mjx_options: dict | None = None,
     convex_method: str = "hull",
+    checkpoint: str | os.PathLike | None = None,
 ) -> Any:
     """Validate every grasp of a `GraspSet` in physics; return a copy with labels.
 
@@ -148,6 +152,10 @@ def validate_grasps(
         protocol: protocol constants.
         mjx_options: MJX solver settings (see `jaxgrasp.validate._mjx.MJX_DEFAULTS`).
         convex_method: mesh collision pieces, ``"hull"`` or ``"coacd"`` (`build_scene`).
+        checkpoint: optional ``.npz`` path: labels are written there (atomically) after
+            each chunk of grasps, and a later call on the same grasps with the same
+            settings validates only the grasps not yet done. One from other grasps or
+            settings raises `CheckpointMismatch`.
 
     Returns:
         A new `GraspSet` with ``valid/*`` extras and ``meta["validation"]``.
@@ -182,6 +190,12 @@ def validate_grasps(
         diverged=np.zeros(N, bool),
         status=np.full(N, "", dtype="<U24"),
     )
+    done = run_key = None
+    if checkpoint is not None:
+        run_key = _run_key(gs, backend, noslip_iterations, share_closing,
+                           stop_at_first_failure, settle_exit, protocol, mjx_options,
+                           convex_method)
+        done = _load_checkpoint(checkpoint, run_key, out)
     prog = _Progress(progress, N)
     t0 = time.perf_counter()
     groups: dict[tuple[str, float], list[int]] = {}
@@ -191,6 +205,9 @@ def validate_grasps(
     timings: dict[str, float] = {}
     for (path, scale), idx_list in groups.items():
         idx = np.asarray(idx_list)
+        if done is not None and done[idx].all():  # finished before a resume
+            prog(len(idx))
+            continue
         scene = build_scene(
             gs.hand,
             path,
@@ -209,40 +226,50 @@ def validate_grasps(
                 f"{gs.hand!r} has {scene.n_joints} joints: {scene.joint_names}"
             )
         subs.extend(s for s in scene.substitutions if s not in subs)
-        plan = make_plan(
-            scene,
-            gs.pregrasp_qpos[idx],
-            gs.grasp_qpos[idx],
-            gs.squeeze_qpos[idx],
-            gs.obj_pose[idx],
-        )
-        if backend == "mujoco":
-            from ._mujoco import run_mujoco
-
-            res = run_mujoco(
+        # Chunks: progress is checkpointed after each one (and MJX compiles one shape).
+        step = _CHUNK_C if backend == "mujoco" else 4 * batch_size
+        for lo in range(0, len(idx), step):
+            cidx = idx[lo: lo + step]
+            if done is not None and done[cidx].all():
+                prog(len(cidx))
+                continue
+            plan = make_plan(
                 scene,
-                plan,
-                workers=workers,
-                share_closing=share_closing,
-                stop_at_first_failure=stop_at_first_failure,
-                settle_exit=settle_exit,
-                progress=prog,
+                gs.pregrasp_qpos[cidx],
+                gs.grasp_qpos[cidx],
+                gs.squeeze_qpos[cidx],
+                gs.obj_pose[cidx],
             )
-            labels = _stack(res)
-        else:
-            from ._mjx import run_mjx
+            if backend == "mujoco":
+                from ._mujoco import run_mujoco
 
-            labels = run_mjx(
-                scene,
-                plan,
-                batch_size=batch_size,
-                progress=prog,
-                options=mjx_options,
-                timings=timings,
-            )
-        _verdict(labels, protocol)
-        for k, v in labels.items():
-            out[k][idx] = v
+                res = run_mujoco(
+                    scene,
+                    plan,
+                    workers=workers,
+                    share_closing=share_closing,
+                    stop_at_first_failure=stop_at_first_failure,
+                    settle_exit=settle_exit,
+                    progress=prog,
+                )
+                labels = _stack(res)
+            else:
+                from ._mjx import run_mjx
+
+                labels = run_mjx(
+                    scene,
+                    plan,
+                    batch_size=batch_size,
+                    progress=prog,
+                    options=mjx_options,
+                    timings=timings,
+                )
+            _verdict(labels, protocol)
+            for k, v in labels.items():
+                out[k][cidx] = v
+            if done is not None:
+                done[cidx] = True
+                _save_checkpoint(checkpoint, run_key, done, out)
     elapsed = time.perf_counter() - t0
     extras = dict(gs.extras)
     extras.update({f"valid/{k}": v for k, v in out.items()})
@@ -277,6 +304,57 @@ def validate_grasps(
         extras=extras,
         meta=meta,
     )
+
+
+class CheckpointMismatch(ValueError):
+    """A validation checkpoint was written for other grasps or settings."""
+
+
+def _run_key(gs, *settings) -> str:
+    import hashlib
+    import json
+
+    h = hashlib.sha256()
+    for a in (gs.pregrasp_qpos, gs.grasp_qpos, gs.squeeze_qpos, gs.obj_pose, gs.obj_scale):
+        h.update(np.ascontiguousarray(np.asarray(a, np.float64)).tobytes())
+    h.update(json.dumps([str(gs.hand), [str(p) for p in gs.obj_path],
+                         [getattr(x, "asdict", lambda x=x: x)() for x in settings], 1],
+                        sort_keys=True, default=str).encode())
+    return h.hexdigest()
+
+
+def _save_checkpoint(path, run_key: str, done: np.ndarray, out: dict) -> None:
+    from .._util import atomic_open
+
+    with atomic_open(os.fspath(path)) as fh:
+        np.savez(fh, __key__=np.array(run_key), __done__=done,
+                 **{f"label/{k}": v for k, v in out.items()})
+
+
+def _load_checkpoint(path, run_key: str, out: dict) -> np.ndarray:
+    """Fill ``out`` from the checkpoint at ``path``; the done mask (N,) (all False if none)."""
+    N = len(out["success"])
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        return np.zeros(N, bool)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["__key__"]) != run_key:
+                raise CheckpointMismatch(
+                    f"validation checkpoint {path!r} was written for other grasps or "
+                    "settings; delete it to start over"
+                )
+            done = np.asarray(z["__done__"], bool)
+            for k in out:
+                out[k][done] = z[f"label/{k}"][done]
+            return done.copy()
+    except CheckpointMismatch:
+        raise
+    except Exception as e:
+        raise ValueError(
+            f"could not read validation checkpoint {path!r} ({type(e).__name__}: {e}); "
+            "delete it to start over"
+        ) from None
 
 
 def _stack(res: list[dict]) -> dict[str, np.ndarray]:
