@@ -310,6 +310,14 @@ def main(argv: list[str] | None = None) -> int:
         # Bad input: say what to fix, without a traceback from deep inside a library.
         print(f"jaxgrasp {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        out = getattr(args, "out", None) or getattr(args, "file", None)
+        kept = [f for f in (f"{out}.partial.npz", f"{out}.valid.partial.npz")
+                if out and os.path.exists(f)]
+        hint = (f"; finished work is kept in {', '.join(kept)}: rerun the same command "
+                "with --resume to continue") if kept else ""
+        print(f"jaxgrasp {args.command}: interrupted{hint}", file=sys.stderr)
+        return 130
     return 1
 
 

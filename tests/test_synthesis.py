@@ -337,3 +337,22 @@ def test_interrupted_run_resumes_from_its_checkpoint(sphere, run, tmp_path, monk
     ck.write_bytes(b"not an npz")
     with pytest.raises(ValueError, match="could not read synthesis checkpoint"):
         synthesize("allegro", sphere, cfg, progress=False, checkpoint=ck)
+
+
+def test_cli_interrupt_points_to_resume(tmp_path, capsys, monkeypatch):
+    import jaxgrasp.synthesis as syn
+
+    out = tmp_path / "g.npz"
+    (tmp_path / "g.npz.partial.npz").write_bytes(b"")
+
+    def interrupted(*a, checkpoint=None, **k):
+        open(checkpoint, "wb").close()  # as if a chunk had been kept
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(syn, "synthesize", interrupted)
+    rc = cli_main(["synthesize", "--num", "2", "--validate", "none", "--out", str(out),
+                   "--quiet", "--resume"])
+    assert rc == 130
+    err = capsys.readouterr().err
+    assert "interrupted" in err and "--resume" in err and "g.npz.partial.npz" in err
+    assert "Traceback" not in err
