@@ -231,8 +231,14 @@ class _Chain:
                 m[k, list(hand.body_chain[b])] = 1.0
         return m
 
-    def point_columns(self, bodies: Sequence[int], x: jax.Array) -> jax.Array:
-        """(K, 6, n, B) Jacobians of world points x (K, 3, B) attached to the bodies."""
+    def point_columns(
+        self, bodies: Sequence[int], x: jax.Array, mask: jax.Array | None = None
+    ) -> jax.Array:
+        """(K, 6, n, B) Jacobians of world points x (K, 3, B) attached to the bodies.
+
+        ``mask`` (K, 1, n, B), 1 where joint j moves point k's body, replaces the static
+        mask of ``bodies`` when the bodies are data.
+        """
         v, w = self.joint_twists_world()
         v, w = jnp.swapaxes(v, 0, 1), jnp.swapaxes(w, 0, 1)  # (3, n, B)
         xk = x[:, :, None, :]  # (K, 3, 1, B)
@@ -245,7 +251,8 @@ class _Chain:
             axis=1,
         )  # (K, 3, n, B): v' + w' x x
         ang = jnp.broadcast_to(w[None], lin.shape)
-        mask = jnp.asarray(self._mask(bodies), self.dtype)[:, None, :, None]
+        if mask is None:
+            mask = jnp.asarray(self._mask(bodies), self.dtype)[:, None, :, None]
         return jnp.concatenate([lin, ang], axis=1) * mask
 
     def spatial_columns(self, b: int) -> jax.Array:
@@ -469,23 +476,9 @@ def point_jacobians_at(
     )
     bi = bi.astype(jnp.int32)  # (K, B)
     chain = _Chain(hand, q2, T2)
-    v, w = chain.joint_twists_world()  # (n, 3, B)
-    anc = np.zeros((hand.n_bodies, hand.n_joints))
-    for b in range(hand.n_bodies):
-        anc[b, list(hand.body_chain[b])] = 1.0
+    anc = chain._mask(range(hand.n_bodies))  # (n_bodies, n): joints moving each body
     mask = jnp.asarray(anc, q2.dtype)[jnp.clip(bi, 0, hand.n_bodies - 1)]  # (K, B, n)
-    mask = jnp.moveaxis(mask, 1, -1)[:, None]  # (K, 1, n, B)
-    v, w = jnp.swapaxes(v, 0, 1)[None], jnp.swapaxes(w, 0, 1)[None]  # (1, 3, n, B)
-    xk = x[:, :, None, :]  # (K, 3, 1, B)
-    lin = jnp.concatenate(
-        [
-            v[:, 0:1] + w[:, 1:2] * xk[:, 2:3] - w[:, 2:3] * xk[:, 1:2],
-            v[:, 1:2] + w[:, 2:3] * xk[:, 0:1] - w[:, 0:1] * xk[:, 2:3],
-            v[:, 2:3] + w[:, 0:1] * xk[:, 1:2] - w[:, 1:2] * xk[:, 0:1],
-        ],
-        axis=1,
-    )
-    J = jnp.concatenate([lin, jnp.broadcast_to(w, lin.shape)], axis=1) * mask
+    J = chain.point_columns((), x, mask=jnp.moveaxis(mask, 1, -1)[:, None])
     return jnp.moveaxis(J, -1, 0).reshape(*batch, K, 6, hand.n_joints)
 
 
