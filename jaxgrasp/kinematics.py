@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .hand import HandModel
+from .lie._numerics import sin_1mcos
 
 __all__ = [
     "forward_kinematics",
@@ -155,7 +156,7 @@ class _Chain:
         self.dtype = dtype = q.dtype
         n = hand.n_joints
         theta = q - hand.joint_ref[:, None]
-        s, c1 = _materialize(jnp.sin(theta), 1.0 - jnp.cos(theta))
+        s, c1 = _materialize(*sin_1mcos(theta))
         s, c1 = s[:, None, None, :], c1[:, None, None, :]
         slide = np.array([t == "slide" for t in hand.joint_types])
         w = jnp.where(slide[:, None], 0.0, hand.joint_twists[:, 3:])

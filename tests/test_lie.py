@@ -118,6 +118,38 @@ def test_safe_norm_gradient_at_zero():
     assert np.all(np.isfinite(h))
 
 
+@pytest.mark.parametrize("dtype, tol", [(jnp.float32, 6e-7), (jnp.float64, 3e-15)])
+def test_sin_1mcos_matches_libm(dtype, tol):
+    """The polynomial (sin x, 1 - cos x) of the kinematics against numpy in float64,
+    from tiny to large angles (1 - cos also relatively at small angles, where the
+    naive form cancels), with NaN for non-finite input."""
+    rng = np.random.default_rng(3)
+    x = np.concatenate(
+        [rng.uniform(-r, r, 4000) for r in (1e-6, 1e-2, np.pi, 20.0)]
+        + [np.array([0.0, np.pi, -np.pi, np.pi / 2, 2 * np.pi, -7.5 * np.pi])]
+    ).astype(dtype)
+    s, v = jax.jit(_numerics.sin_1mcos)(jnp.asarray(x))
+    assert s.dtype == v.dtype == dtype
+    x64 = x.astype(np.float64)
+    v_ref = 2.0 * np.sin(0.5 * x64) ** 2
+    np.testing.assert_allclose(np.asarray(s, np.float64), np.sin(x64), rtol=0, atol=tol)
+    np.testing.assert_allclose(np.asarray(v, np.float64), v_ref, rtol=0, atol=tol)
+    small = np.abs(x64) < 1e-2
+    np.testing.assert_allclose(np.asarray(v, np.float64)[small], v_ref[small], rtol=10 * tol)
+    bad = _numerics.sin_1mcos(jnp.array([np.nan, np.inf, -np.inf], dtype))
+    assert np.all(np.isnan(np.asarray(bad)))
+
+
+@pytest.mark.parametrize("x0", [0.0, 1e-9, np.pi, -2.5, 40.0])
+def test_sin_1mcos_gradients_are_exact(x0):
+    f = lambda x: jnp.stack(_numerics.sin_1mcos(x))  # noqa: E731
+    check_grads(f, (jnp.float64(x0),), order=2, modes=("fwd", "rev"))
+    d1 = jax.jacfwd(f)(jnp.float64(x0))
+    d2 = jax.jacfwd(jax.jacfwd(f))(jnp.float64(x0))
+    np.testing.assert_allclose(d1, [np.cos(x0), np.sin(x0)], atol=1e-15)
+    np.testing.assert_allclose(d2, [-np.sin(x0), np.cos(x0)], atol=1e-15)
+
+
 # ------------------------------------------------------- float32 vs float64 (issue)
 
 # Functions whose float32 output must be within 1e-6 relative of float64. Each maps a

@@ -18,6 +18,7 @@ from its machine epsilon.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -164,3 +165,55 @@ def horner(t2: jnp.ndarray, c0, ratios) -> jnp.ndarray:
     for r in reversed(ratios):
         acc = 1.0 + r * t2 * acc
     return c0 * acc
+
+
+# --------------------------------------------------------------------------------------
+# sin(x) and 1 - cos(x) as plain polynomials
+# --------------------------------------------------------------------------------------
+
+# XLA's CPU sin/cos do not vectorize here: sin + cos of 16 x 4096 float32 joint angles
+# took ~1 ms, as long as the rest of the hand's FK + Jacobians (experiments/
+# bench_kinematics.py). A Taylor polynomial on [-pi/4, pi/4] after Cody-Waite reduction
+# by 2 pi, followed by two double-angle steps, is a handful of fused multiply-adds.
+# Terms: float32 to x^9 / x^10 (next term < 2e-9 at pi/4), float64 to x^17 / x^18 (next
+# < 1e-19). The 1 - cos form has no cancellation at small angles (2 sin^2(x/2) exactly
+# in series), which is what the exponential of a twist needs.
+_TWO_PI_HI = 6.28125  # 8 significant bits: k * hi is exact for |k| < 2^16
+_TWO_PI_LO = 0.0019353071795864769253  # 2 pi - hi, to double precision
+_SIN_TERMS = {_F32: 4, _F64: 8}  # number of terms after the leading x
+
+
+def _sin_1mcos_poly(x: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+    m = _SIN_TERMS.get(np.dtype(x.dtype), 4 if jnp.finfo(x.dtype).bits <= 32 else 8)
+    k = jnp.round(x * (1.0 / (2.0 * np.pi)))
+    r = (x - k * _TWO_PI_HI) - k * _TWO_PI_LO  # in [-pi, pi]
+    t = 0.25 * r  # in [-pi/4, pi/4]
+    t2 = t * t
+    s = jnp.ones_like(t2)  # sin t = t (1 - t2/(2*3) (1 - t2/(4*5) (1 - ...)))
+    for i in range(m, 0, -1):
+        s = 1.0 - t2 / ((2 * i) * (2 * i + 1)) * s
+    s = t * s
+    v = jnp.ones_like(t2)  # 1 - cos t = t2/2 (1 - t2/(3*4) (1 - t2/(5*6) (...)))
+    for i in range(m, 0, -1):
+        v = 1.0 - t2 / ((2 * i + 1) * (2 * i + 2)) * v
+    v = 0.5 * t2 * v
+    for _ in range(2):  # sin 2t = 2 s (1 - v), 1 - cos 2t = 2 s^2
+        s, v = 2.0 * s * (1.0 - v), 2.0 * s * s
+    return s, v
+
+
+@jax.custom_jvp
+def sin_1mcos(x: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """``(sin x, 1 - cos x)`` elementwise, vectorizable, accurate to a few ulps.
+
+    Exact derivatives by a custom JVP (d sin = cos dx, d(1 - cos) = sin dx), so
+    gradients of any order are those of the true functions. Non-finite x gives NaN.
+    """
+    return _sin_1mcos_poly(x)
+
+
+@sin_1mcos.defjvp
+def _sin_1mcos_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    s, v = sin_1mcos(x)
+    return (s, v), ((1.0 - v) * dx, s * dx)
