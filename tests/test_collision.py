@@ -213,8 +213,9 @@ def test_hand_sdf_derivative_is_the_nearest_primitives(spec, rng):
     def f(q, p):
         return hand_sdf(geom, forward_kinematics(hand, q), p)
 
-    def plain(Rt, x, h, r):
-        xl = _sdf._local_points(Rt, x)
+    def plain(Rt, x, h, r):  # local coordinates R^T (x - t) of every point in every primitive
+        rel = x[..., :, None, :] - Rt[..., None, :, :, 3]  # (P, G, 3)
+        xl = jnp.einsum("...gji,...pgj->...pgi", Rt[..., :3], rel)
         d = _sdf._rounded_box_local(xl, _sdf._bcast(h, xl.shape), _sdf._bcast(r, xl.shape[:-1]))
         return jnp.min(d, axis=-1)
 

@@ -130,23 +130,6 @@ def _check_geometry(geom: HandGeometry, T: jax.Array) -> None:
         )
 
 
-def _local_points(T_world_prim: jax.Array, x: jax.Array) -> jax.Array:
-    """Points x (..., P, 3) in each primitive's frame: (..., P, G, 3).
-
-    Written as explicit multiply-adds over (..., P, G) so XLA fuses it with the SDF that
-    consumes it; an einsum here lowered to batched 3x3 dots over (batch, G), which cost
-    ~0.5 s per energy call at batch 256 on the CPU.
-    """
-    R = T_world_prim[..., None, :, :3, :3]  # (..., 1, G, 3, 3)
-    t = T_world_prim[..., None, :, :3, 3]  # (..., 1, G, 3)
-    rel = x[..., :, None, :] - t  # (..., P, G, 3)
-    cols = [
-        rel[..., 0] * R[..., 0, i] + rel[..., 1] * R[..., 1, i] + rel[..., 2] * R[..., 2, i]
-        for i in range(3)
-    ]
-    return jnp.stack(cols, axis=-1)
-
-
 def hand_sdf(geom: HandGeometry, T_world_bodies: Any, points: Any) -> jax.Array:
     """Signed distance from world points to the union of the hand's collision primitives.
 
@@ -212,6 +195,30 @@ def _rt_apply(R: jax.Array, v: jax.Array) -> jax.Array:
                       + v[..., 2] * R[..., 2, i] for i in range(3)], axis=-1)
 
 
+def _union_distances(Rt: jax.Array, x: jax.Array, h: jax.Array, r: jax.Array) -> jax.Array:
+    """Rounded-box SDF of every primitive at every point: (..., P, G).
+
+    Written per coordinate on (..., P, G) arrays, so that no (..., P, G, 3) array of
+    local coordinates is formed: XLA fuses the poses and points into the distances in
+    one loop. Stacking the local coordinates on a trailing axis of 3 first was the
+    largest kernel of the synthesis energy (Allegro, batch 256: a 25 MB array, ~16 ms of
+    ~120 ms per energy + gradient call). (A running minimum over G in Python instead,
+    with no (..., P, G) array at all, was 1.6x slower: XLA did not fuse the chain well.)
+    """
+    shape = (*x.shape[:-1], Rt.shape[-3])
+    R = Rt[..., None, :, :, :3]  # (..., 1, G, 3, 3)
+    t = Rt[..., None, :, :, 3]  # (..., 1, G, 3)
+    rel = [x[..., :, None, i] - t[..., i] for i in range(3)]  # (..., P, G) each
+    q = [
+        jnp.abs(rel[0] * R[..., 0, i] + rel[1] * R[..., 1, i] + rel[2] * R[..., 2, i])
+        - _bcast(h[:, i], shape)
+        for i in range(3)
+    ]
+    outside = jnp.sqrt(sum(jnp.square(jnp.maximum(qi, 0.0)) for qi in q))
+    inside = jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0)
+    return outside + inside - _bcast(r, shape)
+
+
 @jax.custom_jvp
 def _union_sdf(Rt: jax.Array, x: jax.Array, h: jax.Array, r: jax.Array) -> jax.Array:
     """min over G primitives (poses Rt (..., G, 3, 4), sizes h (G, 3), r (G,)) of the
@@ -221,17 +228,15 @@ def _union_sdf(Rt: jax.Array, x: jax.Array, h: jax.Array, r: jax.Array) -> jax.A
     minimum carried a (..., P, G) mask and every primitive's local gradient through the
     backward pass, the largest cost of the synthesis energy after the object SDF.
     """
-    xl = _local_points(Rt, x)  # (..., P, G, 3)
-    return jnp.min(_rounded_box_local(xl, _bcast(h, xl.shape), _bcast(r, xl.shape[:-1])),
-                   axis=-1)
+    return jnp.min(_union_distances(Rt, x, h, r), axis=-1)
 
 
 @_union_sdf.defjvp
 def _union_sdf_jvp(primals, tangents):
     Rt, x, h, r = primals
     dRt, dx, dh, dr = tangents
-    xl = _local_points(Rt, x)
-    d = _rounded_box_local(xl, _bcast(h, xl.shape), _bcast(r, xl.shape[:-1]))
+    d = _union_distances(Rt, x, h, r)
+    d_min = jnp.min(d, axis=-1)
     # The nearest primitive of each point (first on ties), as a one-hot over G: what the
     # derivative needs of it (pose, sizes, tangents) is picked by products, not gathers.
     M = jax.nn.one_hot(jnp.argmin(d, axis=-1), d.shape[-1], dtype=d.dtype)  # (..., P, G)
@@ -252,7 +257,7 @@ def _union_sdf_jvp(primals, tangents):
     xl_s = _rt_apply(R_s, rel)  # R^T (x - t)
     dxl_s = _rt_apply(dR_s, rel) + _rt_apply(R_s, dx - dt_s)
     val, tan = jax.jvp(_rounded_box_local, (xl_s, h_s, r_s), (dxl_s, dh_s, dr_s))
-    return jnp.min(d, axis=-1), tan
+    return d_min, tan
 
 
 def _self_world(geom: HandGeometry, T: jax.Array) -> tuple[jax.Array, jax.Array]:
