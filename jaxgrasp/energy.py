@@ -41,7 +41,7 @@ from .kinematics import forward_kinematics
 from .metrics import force_closure_metric
 
 __all__ = [
-    "EnergyWeights", "GraspProblem", "energy_terms", "total_energy", "coupling_residuals",
+    "EnergyWeights", "GraspProblem", "energy_terms", "contact_terms", "total_energy", "coupling_residuals",
     "TERMS",
 ]
 
@@ -221,6 +221,37 @@ def coupling_residuals(
 _COUPLING_SMOOTHING = 1e-3  # m
 
 
+def contact_terms(
+    problem: GraspProblem,
+    T_bodies: jax.Array,
+    contact_idx: jax.Array,
+    fc_cap: float = EnergyWeights.fc_cap,
+    metric_options: tuple[tuple[str, Any], ...] = (),
+) -> dict[str, jax.Array]:
+    """The terms of `energy_terms` that depend on the contact assignment.
+
+    ``"fc"``, ``"distance"``, ``"metric"`` and ``"contact_sdf"`` for body poses
+    ``T_bodies`` (B, n_bodies, 4, 4) (`forward_kinematics`) and ``contact_idx`` (B, K).
+    Every other term depends on the pose alone, so a contact switch at a fixed pose
+    (the optimizer's proposals) needs only these.
+    """
+    # Contacts: world points of the chosen candidates, object normals there.
+    cand_x = _points_world(T_bodies, problem.cand_body, problem.cand_points)  # (B, M, 3)
+    # Selection as a one-hot product (its gradient is a product too, not a scatter).
+    onehot = jax.nn.one_hot(contact_idx, cand_x.shape[-2], dtype=cand_x.dtype)  # (B, K, M)
+    x_c = jnp.einsum("bkm,bmi->bki", onehot, cand_x)  # (B, K, 3)
+    sdf_c, n_out = _geometry.object_sdf_and_normal(problem.obj, x_c)
+    gamma = 0.02 if problem.contact_model == "soft_finger" else None
+    metric = force_closure_metric(x_c, -n_out, problem.mu, model=problem.contact_model,
+                                  gamma=gamma, **dict(metric_options))
+    return {
+        "fc": -jnp.minimum(metric, fc_cap),
+        "distance": jnp.sum(jnp.abs(sdf_c), axis=-1),
+        "metric": metric,
+        "contact_sdf": sdf_c,
+    }
+
+
 def energy_terms(
     problem: GraspProblem,
     T_world_root: jax.Array,
@@ -246,18 +277,7 @@ def energy_terms(
     """
     hand = problem.hand
     T_bodies = forward_kinematics(hand, q, T_world_root)  # (B, nb, 4, 4)
-
-    # Contacts: world points of the chosen candidates, object normals there.
-    cand_x = _points_world(T_bodies, problem.cand_body, problem.cand_points)  # (B, M, 3)
-    # Selection as a one-hot product (its gradient is a product too, not a scatter).
-    onehot = jax.nn.one_hot(contact_idx, cand_x.shape[-2], dtype=cand_x.dtype)  # (B, K, M)
-    x_c = jnp.einsum("bkm,bmi->bki", onehot, cand_x)  # (B, K, 3)
-    sdf_c, n_out = _geometry.object_sdf_and_normal(problem.obj, x_c)
-    gamma = 0.02 if problem.contact_model == "soft_finger" else None
-    metric = force_closure_metric(x_c, -n_out, problem.mu, model=problem.contact_model,
-                                  gamma=gamma, **dict(metric_options))
-    e_fc = -jnp.minimum(metric, fc_cap)
-    e_dis = jnp.sum(jnp.abs(sdf_c), axis=-1)
+    contacts = contact_terms(problem, T_bodies, contact_idx, fc_cap, metric_options)
 
     # Hand into object.
     hx = _points_world(T_bodies, problem.hand_point_body, problem.hand_points)  # (B, P, 3)
@@ -284,16 +304,16 @@ def energy_terms(
     e_couple = jnp.sum(jnp.sqrt(_coupling_sq(hand, T_bodies, q, T_world_root) + s_c * s_c) - s_c,
                        axis=-1)
     return {
-        "fc": e_fc,
-        "distance": e_dis,
+        "fc": contacts["fc"],
+        "distance": contacts["distance"],
         "pen_hand": e_pen_h,
         "pen_object": e_pen_o,
         "self": e_self,
         "limits": e_lim,
         "table": e_table,
         "couplings": e_couple,
-        "metric": metric,
-        "contact_sdf": sdf_c,
+        "metric": contacts["metric"],
+        "contact_sdf": contacts["contact_sdf"],
     }
 
 

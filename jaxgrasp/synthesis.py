@@ -57,7 +57,15 @@ import optax
 from . import collision as _collision
 from . import geometry as _geometry
 from . import lie
-from .energy import TERMS, EnergyWeights, GraspProblem, _points_world, energy_terms, total_energy
+from .energy import (
+    TERMS,
+    EnergyWeights,
+    GraspProblem,
+    _points_world,
+    contact_terms,
+    energy_terms,
+    total_energy,
+)
 from .hand import HandModel, load_hand
 from .kinematics import forward_kinematics, point_jacobians_at
 
@@ -382,6 +390,17 @@ def _energy(problem, config, weights, t, R, w, q, idx):
     return total_energy(terms, W), terms
 
 
+def _energy_switched(problem, config, weights, terms, t, R, w, q, idx):
+    """`_energy` at the same pose with other contacts: only the contact terms change,
+    the pose terms (penetration, self, limits, ...) are taken from ``terms``."""
+    T = lie.make_transform(R @ lie.so3_exp(w), t)
+    T_bodies = forward_kinematics(problem.hand, q, T)
+    new = contact_terms(problem, T_bodies, idx, fc_cap=weights["fc_cap"],
+                        metric_options=config.metric_options)
+    W = EnergyWeights(**{k: weights[k].astype(t.dtype) for k in TERMS})
+    return total_energy({**terms, **new}, W)
+
+
 @partial(jax.jit, static_argnames=("config", "n_steps"))
 def _run_block(problem, state: GraspBatch, opt_state, key, step0, phase,
                config: SynthesisConfig, n_steps: int):
@@ -402,7 +421,7 @@ def _run_block(problem, state: GraspBatch, opt_state, key, step0, phase,
                            params["q"], idx)
         return jnp.sum(E), (E, terms)
 
-    def switch(E, state, w, key, kk):
+    def switch(E, terms, state, w, key, kk):
         k1, k2, k3 = jax.random.split(key, 3)
         temp = config.temperature * decay ** (step0 + kk)
         propose = jax.random.uniform(k1, state.contact_idx.shape) < phase["switch_prob"]
@@ -413,7 +432,10 @@ def _run_block(problem, state: GraspBatch, opt_state, key, step0, phase,
                                  (pick.shape[0], *problem.contact_slots.shape))
         proposal = jnp.take_along_axis(slots, pick[..., None], axis=-1)[..., 0]
         new_idx = jnp.where(propose, proposal, state.contact_idx)
-        E_new, _ = _energy(problem, config, weights, state.t, state.R, w, state.q, new_idx)
+        # Same pose: only the contact terms are evaluated again (about half the cost of
+        # a full energy evaluation, each step of a switching phase).
+        E_new = _energy_switched(problem, config, weights, terms, state.t, state.R, w,
+                                 state.q, new_idx)
         accept = jax.random.uniform(k3, E.shape) < jnp.exp(jnp.minimum((E - E_new) / temp, 0.0))
         idx = jnp.where(accept[:, None], new_idx, state.contact_idx)
         return idx, jnp.minimum(E, E_new)
@@ -422,11 +444,12 @@ def _run_block(problem, state: GraspBatch, opt_state, key, step0, phase,
         state, opt_state, key = carry
         key, ks = jax.random.split(key)
         params = {"t": state.t, "w": jnp.zeros_like(state.t), "q": state.q}
-        (_, (E, _)), grads = jax.value_and_grad(loss, has_aux=True)(params, state.R, state.contact_idx)
+        (_, (E, terms)), grads = jax.value_and_grad(loss, has_aux=True)(
+            params, state.R, state.contact_idx)
         # Annealed contact switching at the current pose (not in a polish phase).
         idx, E_best = jax.lax.cond(
             phase["switch_prob"] > 0,
-            lambda: switch(E, state, params["w"], ks, kk),
+            lambda: switch(E, terms, state, params["w"], ks, kk),
             lambda: (state.contact_idx, E),
         )
         # Gradient step, retraction, projection.

@@ -80,6 +80,26 @@ def test_energy_batched_equals_loop(problem):
             np.testing.assert_allclose(batched[k][i], single[k][0], rtol=1e-9, atol=1e-12, err_msg=k)
 
 
+
+def test_switch_proposal_energy_equals_full_energy(problem):
+    """The optimizer evaluates a contact switch from the contact terms alone, reusing the
+    pose terms: that must equal the full energy at the proposed contacts."""
+    from jaxgrasp.synthesis import _energy, _energy_switched
+
+    prob, info = problem
+    st = initialize(prob, info, 4, CONFIG, seed=5)
+    weights = {k: jnp.asarray(getattr(CONFIG.weights, k)) for k in TERMS + ("fc_cap",)}
+    w = jnp.zeros_like(st.t)
+    E, terms = _energy(prob, CONFIG, weights, st.t, st.R, w, st.q, st.contact_idx)
+    counts = np.asarray(prob.contact_counts)
+    slots = np.asarray(prob.contact_slots)
+    new_idx = jnp.asarray(slots[np.arange(slots.shape[0]), counts - 1][None].repeat(4, 0))
+    assert not np.array_equal(new_idx, st.contact_idx)
+    E_full, _ = _energy(prob, CONFIG, weights, st.t, st.R, w, st.q, new_idx)
+    E_switched = _energy_switched(prob, CONFIG, weights, terms, st.t, st.R, w, st.q, new_idx)
+    np.testing.assert_allclose(E_switched, E_full, rtol=1e-12, atol=1e-12)
+    assert not np.allclose(E_full, E)
+
 def test_energy_gradient_matches_finite_differences(problem):
     prob, info = problem
     st = initialize(prob, info, 2, CONFIG, seed=4)
