@@ -14,6 +14,9 @@ and failures):
   none --keep-all`` outputs);
 - MJX backend: compile time and peak RSS (each in a fresh subprocess, so that the
   numbers are its own), validated grasps/s after compilation, label agreement with C;
+- with ``--solver-options``: the C backend under MuJoCo solver settings the protocol leaves
+  at their defaults (Jacobian sparse/dense, solver tolerance, warm start), grasps/s and
+  label agreement with the defaults (a study: jaxgrasp keeps the defaults);
 - MJX compile time / peak memory for the built-in Allegro, the Menagerie Allegro and the
   Menagerie Shadow hand (cylinders substituted by capsules) on the same mesh.
 
@@ -119,6 +122,48 @@ def _run_child(args: list[str], timeout: float) -> dict:
     return dict(error=(r.stderr or r.stdout)[-500:], wall_s=time.perf_counter() - t0)
 
 
+def solver_study(gs, workers: int) -> list[dict]:
+    """C backend, noslip 2: MuJoCo solver settings the protocol leaves at their defaults,
+    each against the default run (grasps/s, share of identical labels). Not adopted by
+    jaxgrasp: measured to see what the exact protocol's speed depends on."""
+    import mujoco
+
+    from jaxgrasp.validate import build_scene
+    from jaxgrasp.validate._mujoco import run_mujoco
+    from jaxgrasp.validate._protocol import make_plan
+
+    scene = build_scene(gs.hand, str(gs.obj_path[0]), float(gs.obj_scale[0]))
+    plan = make_plan(scene, gs.pregrasp_qpos, gs.grasp_qpos, gs.squeeze_qpos, gs.obj_pose)
+    opt = scene.model.opt
+    default = dict(jacobian=int(opt.jacobian), tolerance=float(opt.tolerance),
+                   disableflags=int(opt.disableflags))
+    variants = [
+        ("defaults", {}),
+        ("jacobian sparse", dict(jacobian=int(mujoco.mjtJacobian.mjJAC_SPARSE))),
+        ("jacobian dense", dict(jacobian=int(mujoco.mjtJacobian.mjJAC_DENSE))),
+        ("tolerance 1e-6", dict(tolerance=1e-6)),
+        ("tolerance 1e-10", dict(tolerance=1e-10)),
+        ("no warm start", dict(disableflags=default["disableflags"]
+                               | int(mujoco.mjtDisableBit.mjDSBL_WARMSTART))),
+        ("defaults again", {}),
+    ]
+    rows, ref = [], None
+    for name, kw in variants:
+        for k, v in {**default, **kw}.items():
+            setattr(opt, k, v)
+        t0 = time.perf_counter()
+        status = np.array([r["status"] for r in run_mujoco(scene, plan, workers=workers)])
+        dt = time.perf_counter() - t0
+        ref = status if ref is None else ref
+        rows.append(dict(variant=name, n=len(status), seconds=dt,
+                         grasps_per_s=len(status) / dt,
+                         success_rate=float(np.mean(status == "ok")),
+                         label_agreement=float(np.mean(status == ref))))
+    for k, v in default.items():
+        setattr(opt, k, v)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=48, help="grasps for the C backend")
@@ -128,6 +173,8 @@ def main() -> None:
     ap.add_argument("--skip-mjx", action="store_true", help="C backend only")
     ap.add_argument("--files", nargs="*", default=[],
                     help="grasp .npz files for the settle-exit agreement rows")
+    ap.add_argument("--solver-options", action="store_true",
+                    help="also time MuJoCo solver settings against the defaults (C backend)")
     ap.add_argument(
         "--child", nargs=3, metavar=("HAND", "N", "OBJ"), help=argparse.SUPPRESS
     )
@@ -211,6 +258,7 @@ def main() -> None:
                 )
             )
     res["early_exits"] = exits
+    res["solver_options"] = solver_study(gs, a.workers) if a.solver_options else []
 
     mj = (dict(error="skipped (--skip-mjx)") if a.skip_mjx else
           _run_child(["--child", "allegro", str(a.n_mjx), CAN], timeout=1500))
@@ -288,6 +336,12 @@ def main() -> None:
         print(f"{r['grasps'][:33]:<34}{r['variant']:<21}{r['n']:>4}{r['grasps_per_s']:>10.2f}"
               f"{r['success_rate']:>9.2f}{r['grasp_agreement']:>7.3f}"
               f"{r['direction_agreement']:>10.4f}{r['directions_compared']:>6}{r['settled']:>8}")
+    if res["solver_options"]:
+        print(f"\nMuJoCo solver settings (C, noslip 2, {a.workers} threads; not adopted)")
+        print(f"{'variant':<20}{'n':>4}{'grasps/s':>10}{'success':>9}{'same labels':>13}")
+        for r in res["solver_options"]:
+            print(f"{r['variant']:<20}{r['n']:>4}{r['grasps_per_s']:>10.2f}"
+                  f"{r['success_rate']:>9.2f}{r['label_agreement']:>13.3f}")
     for c in compiles:
         print(
             f"MJX compile {c['hand']:<38} {c.get('compile_s') or float('nan'):7.1f} s  "
