@@ -189,14 +189,9 @@ def _sin_1mcos_poly(x: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
     r = (x - k * _TWO_PI_HI) - k * _TWO_PI_LO  # in [-pi, pi]
     t = 0.25 * r  # in [-pi/4, pi/4]
     t2 = t * t
-    s = jnp.ones_like(t2)  # sin t = t (1 - t2/(2*3) (1 - t2/(4*5) (1 - ...)))
-    for i in range(m, 0, -1):
-        s = 1.0 - t2 / ((2 * i) * (2 * i + 1)) * s
-    s = t * s
-    v = jnp.ones_like(t2)  # 1 - cos t = t2/2 (1 - t2/(3*4) (1 - t2/(5*6) (...)))
-    for i in range(m, 0, -1):
-        v = 1.0 - t2 / ((2 * i + 1) * (2 * i + 2)) * v
-    v = 0.5 * t2 * v
+    # sin t = t (1 - t2/(2*3) (1 - t2/(4*5) (...))), 1 - cos t = t2/2 (1 - t2/(3*4) (...)).
+    s = t * horner(t2, 1.0, [-1.0 / ((2 * i) * (2 * i + 1)) for i in range(1, m + 1)])
+    v = t2 * horner(t2, 0.5, [-1.0 / ((2 * i + 1) * (2 * i + 2)) for i in range(1, m + 1)])
     for _ in range(2):  # sin 2t = 2 s (1 - v), 1 - cos 2t = 2 s^2
         s, v = 2.0 * s * (1.0 - v), 2.0 * s * s
     return s, v
