@@ -58,6 +58,11 @@ def _add_synthesize(sub: Any) -> None:
                    help="C validation: pass a direction once the grasp has come to rest "
                         "(0.4 s below 1 cm/s, under half the limits) instead of running "
                         "the full 2 s; faster, not DexGraspBench's exact protocol")
+    p.add_argument("--squeeze", choices=["servo", "plan"], default="servo",
+                   help="squeeze targets: 'plan' = the planned internal force through the "
+                        "servo gains (J^T f / kp); 'servo' adds the joint motion the hand's "
+                        "servos need to reach the contacts, measured by rolling out the "
+                        "approach in MuJoCo (jaxgrasp.validate.servo_squeeze)")
     p.add_argument("--keep-all", action="store_true",
                    help="write every candidate with its labels, not only those that pass")
     p.add_argument("--picture", default=None,
@@ -105,6 +110,14 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
               "synthesis_seconds": t_synth,
               "resumed_chunks": res["info"]["resumed_chunks"]},
     )
+    t_servo = 0.0
+    if args.squeeze == "servo":
+        from . import validate
+
+        t1 = time.time()
+        grasps = validate.servo_squeeze(
+            grasps, convex_method="hull" if args.collision == "mesh" else args.collision)
+        t_servo = time.time() - t1
     rows = [
         ("candidates", n),
         ("exact force closure", int(res["fc_exact"].sum())),
@@ -138,7 +151,8 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
     for f in (partial, args.out + ".valid.partial.npz"):
         if os.path.exists(f):
             os.unlink(f)
-    print(_table(rows, [("synthesis", t_synth), ("validation", t_val)]))
+    print(_table(rows, [("synthesis", t_synth), ("servo squeeze", t_servo),
+                        ("validation", t_val)]))
     print(f"wrote {args.out} ({len(grasps)} grasps) and {args.out}.json")
     picture = args.picture or (os.path.splitext(args.out)[0] + ".png")
     if picture != "none" and len(grasps):

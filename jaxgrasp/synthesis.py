@@ -747,6 +747,9 @@ def synthesize(
         if checkpoint is not None:
             _save_checkpoint(checkpoint, run_key, done)
     out = {k: np.concatenate([r[k] for r in results])[: config.num] for k in results[0]}
+    # The hand body of every contact (into hand.body_names): what physics-side tools
+    # (`jaxgrasp.validate.servo_squeeze`) need to find the contact links.
+    out["contact_body"] = np.asarray(problem.cand_body, np.int64)[out["contact_idx"]]
     out["energy_curve"] = np.stack(curves)
     out["info"] = {
         "seconds": time.time() - t_start,

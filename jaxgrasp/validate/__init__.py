@@ -66,9 +66,11 @@ from ._protocol import (
 )
 from ._mujoco import SETTLE_SPEED, SETTLE_TIME
 from ._scene import Scene, build_scene
+from ._servo import servo_squeeze
 
 __all__ = [
     "validate_grasps",
+    "servo_squeeze",
     "build_scene",
     "Scene",
     "Protocol",

@@ -1,0 +1,209 @@
+"""Servo-aware squeeze targets: add the joint motion the hand's own servos need to reach
+the contacts.
+
+Synthesis plans the grasp kinematically: at ``grasp_qpos`` the contact links touch the
+object. Position servos do not get there. Over the protocol's approach (pre-grasp ->
+grasp in 0.4 s) they lag the moving target, and joint friction (Shadow: ``frictionloss``
+0.01 Nm against gains of 0.5-1 Nm/rad, a dead band of ~1 degree per joint) stops them
+short; a mesh link is also optimized as its bounding primitive, a few millimetres
+larger than the mesh MuJoCo collides. Measured with ``experiments/failure_modes.py``
+(128 candidates per hand/object), the contact links stop 2.5 mm (Menagerie Allegro) and
+4 mm (Shadow, p90 8 mm) short of the object after the approach. They then reach it
+during the squeeze, one after the other, and the free 0.1 kg object is pushed away by
+the first before the others arrive: that is where 60-75% of the failed grasps lose
+the object.
+
+`servo_squeeze` measures those gaps in the validation scene itself and moves the squeeze
+target by the joint step that closes them. Per grasp, ``iters`` times: roll out the
+protocol's approach in C MuJoCo with the object moved out of reach, take the joint
+configuration the servos reach, measure each contact link's distance to the object there
+(``mj_geomDistance`` on the scene's collision geoms), and step the approach target by the
+least-squares joint motion that closes every gap along its normal (the pseudo-inverse of
+the stacked normal rows of ``mj_jac`` at the closest points). The squeeze becomes
+``squeeze_qpos + (target - grasp_qpos)``; the pre-grasp, the grasp and the wrist are
+unchanged, so the penetration reported at the grasp keeps its meaning.
+
+It needs the contact links of each grasp (``contact_body``, written by
+`jaxgrasp.synthesis.synthesize`'s output and the CLI).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+
+from ._protocol import make_plan
+from ._scene import HAND_PREFIX, build_scene
+
+__all__ = ["servo_squeeze"]
+
+_OUT_OF_REACH = 10.0  # m the object is moved away for the free approach
+_MAX_GAP = 0.02  # m: links farther than this after the approach are left alone
+
+
+def _link_geoms(scene) -> dict[int, list[int]]:
+    m = scene.model
+    obj = set(scene.obj_geoms.tolist())
+    out: dict[int, list[int]] = {}
+    for g in range(m.ngeom):
+        if g in obj or not (int(m.geom_contype[g]) | int(m.geom_conaffinity[g])):
+            continue
+        out.setdefault(int(m.geom_bodyid[g]), []).append(g)
+    return out
+
+
+def _body_ids(scene, hand_body_names) -> np.ndarray:
+    import mujoco
+
+    m = scene.model
+    ids = []
+    for i, name in enumerate(hand_body_names):
+        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, HAND_PREFIX + name)
+        ids.append(b if b >= 0 else int(scene.hand_bodies[i]))
+    return np.asarray(ids, np.int64)
+
+
+def _free_approach(scene, plan, d) -> None:
+    """The protocol's approach segment in ``d`` with the object out of reach."""
+    import mujoco
+
+    from ._mujoco import _reset
+
+    m = scene.model
+    _reset(scene, plan, 0, d)
+    a = scene.obj_qadr
+    d.qpos[a:a + 3] += _OUT_OF_REACH
+    mujoco.mj_forward(m, d)
+    for k in range(scene.protocol.n_waypoints):
+        d.mocap_pos[scene.mocap_id] = plan.mocap_pos[0, k]
+        d.mocap_quat[scene.mocap_id] = plan.mocap_quat[0, k]
+        d.ctrl[:] = plan.ctrl[0, k]
+        mujoco.mj_step(m, d, nstep=scene.protocol.steps_per_waypoint)
+
+
+def _gaps(scene, dk, bodies, link_geoms, hdof):
+    """(gaps (k,), normal rows (k, n)) of the contact links in the kinematic state dk."""
+    import mujoco
+
+    m = scene.model
+    obj = scene.obj_geoms.tolist()
+    gaps, rows = [], []
+    for b in bodies:
+        best, fr_best = np.inf, None
+        for g in link_geoms.get(int(b), []):
+            for o in obj:
+                fr = np.zeros(6)
+                dist = mujoco.mj_geomDistance(m, dk, g, o, 2 * _MAX_GAP, fr)
+                if dist < best:
+                    best, fr_best = dist, fr.copy()
+        if fr_best is None or not np.isfinite(best) or best > _MAX_GAP:
+            continue
+        n = fr_best[3:] - fr_best[:3]  # hand point -> object point
+        nn = np.linalg.norm(n)
+        if nn < 1e-12:
+            continue
+        n = n / nn if best > 0 else -n / nn  # penetrating: fromto points the other way
+        jp = np.zeros((3, m.nv))
+        mujoco.mj_jac(m, dk, jp, None, fr_best[:3], int(b))
+        gaps.append(best)
+        rows.append(n @ jp[:, hdof])
+    return np.asarray(gaps), np.asarray(rows).reshape(len(rows), len(hdof))
+
+
+def servo_squeeze(
+    gs: Any,
+    *,
+    iters: int = 2,
+    convex_method: str = "hull",
+    noslip_iterations: int = 2,
+) -> Any:
+    """Return a copy of a `GraspSet` whose squeeze targets include the servo gap.
+
+    Args:
+        gs: a `jaxgrasp.io.GraspSet` with a ``contact_body`` extra (N, K): the hand body
+            index (into ``load_hand(gs.hand).body_names``) of every contact.
+        iters: rollout + correction rounds per grasp (2 closes the measured gaps to
+            ~0.3 mm mean; each costs one 100-step approach).
+        convex_method, noslip_iterations: as for `validate_grasps` (the scene).
+
+    Returns:
+        A new `GraspSet`: ``squeeze_qpos`` changed (clipped to the joint limits),
+        ``servo/gap`` (N,) the mean gap of the contact links after the uncorrected
+        approach (m; NaN where none was within 2 cm), stale ``valid/*`` labels dropped,
+        and ``meta["servo_squeeze"]``.
+    """
+    import mujoco
+
+    from ..hand import load_hand
+    from ..io import GraspSet
+
+    if not isinstance(gs, GraspSet):
+        raise TypeError(f"servo_squeeze takes a GraspSet, got {type(gs).__name__}")
+    if "contact_body" not in gs.extras:
+        raise ValueError(
+            "servo_squeeze needs the contact links of each grasp: the grasp file has no "
+            "'contact_body' field (files from jaxgrasp synthesize carry it; for other "
+            "grasps pass extras={'contact_body': (N, K) hand body indices})"
+        )
+    if iters < 1:
+        raise ValueError(f"iters must be >= 1, got {iters}")
+    hand = load_hand(gs.hand)
+    contact_body = np.asarray(gs.extras["contact_body"])
+    N = len(gs)
+    if contact_body.ndim != 2 or contact_body.shape[0] != N:
+        raise ValueError(f"contact_body must be (N={N}, K), got {contact_body.shape}")
+    if contact_body.size and (contact_body.min() < 0 or contact_body.max() >= hand.n_bodies):
+        raise ValueError(
+            f"contact_body holds body indices outside 0..{hand.n_bodies - 1} of hand {gs.hand!r}"
+        )
+    lo, hi = np.asarray(hand.joint_lower), np.asarray(hand.joint_upper)
+    sq = gs.squeeze_qpos.copy()
+    gap0 = np.full(N, np.nan)
+    t0 = time.perf_counter()
+    groups: dict[tuple[str, float], list[int]] = {}
+    for i, (path, scale) in enumerate(zip(gs.obj_path, gs.obj_scale)):
+        groups.setdefault((str(path), float(scale)), []).append(i)
+    for (path, scale), idx in groups.items():
+        scene = build_scene(gs.hand, path, scale, noslip_iterations=noslip_iterations,
+                            convex_method=convex_method)
+        m = scene.model
+        d, dk = mujoco.MjData(m), mujoco.MjData(m)
+        link_geoms = _link_geoms(scene)
+        body_ids = _body_ids(scene, hand.body_names)
+        hdof = np.asarray(scene.hand_dadr)
+        ha = np.asarray(scene.hand_qadr)
+        for i in idx:
+            bodies = np.unique(body_ids[contact_body[i]])
+            rows_i = [i]
+            ref = make_plan(scene, gs.pregrasp_qpos[rows_i], gs.grasp_qpos[rows_i],
+                            sq[rows_i], gs.obj_pose[rows_i])
+            target = gs.grasp_qpos[i].copy()
+            for it in range(iters):
+                plan = ref if it == 0 else make_plan(
+                    scene, gs.pregrasp_qpos[rows_i], target[None], sq[rows_i],
+                    gs.obj_pose[rows_i])
+                _free_approach(scene, plan, d)
+                dk.qpos[:] = ref.grasp_qpos[0]  # wrist and object as planned
+                dk.qpos[ha] = d.qpos[ha]  # joints where the servos stopped
+                mujoco.mj_forward(m, dk)
+                gaps, A = _gaps(scene, dk, bodies, link_geoms, hdof)
+                if it == 0 and len(gaps):
+                    gap0[i] = float(gaps.mean())
+                if not len(gaps) or not np.all(np.isfinite(d.qpos[ha])):
+                    break
+                dq = np.linalg.pinv(A, rcond=1e-3) @ gaps
+                target[7:] = np.clip(target[7:] + dq, lo, hi)
+            sq[i, 7:] = np.clip(sq[i, 7:] + (target[7:] - gs.grasp_qpos[i, 7:]), lo, hi)
+    extras = {k: v for k, v in gs.extras.items() if not k.startswith("valid/")}
+    extras["servo/gap"] = gap0
+    meta = dict(gs.meta)
+    meta["servo_squeeze"] = {
+        "iters": int(iters),
+        "mean_gap_before_m": float(np.nanmean(gap0)) if np.isfinite(gap0).any() else None,
+        "seconds": time.perf_counter() - t0,
+    }
+    meta.pop("validation", None)
+    return dataclasses.replace(gs, squeeze_qpos=sq, extras=extras, meta=meta)
