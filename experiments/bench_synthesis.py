@@ -197,7 +197,7 @@ def pca_first_ratio(qpos: np.ndarray) -> float:
 
 
 def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size: int | None,
-                     bins: int, validate: bool, workers: int) -> dict:
+                     bins: int, validate: bool, workers: int, squeeze: str = "servo") -> dict:
     import jax
 
     from jaxgrasp import geometry, io, synthesis
@@ -269,7 +269,7 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
     }
     row["valid"] = None
     if validate:
-        from jaxgrasp.validate import validate_grasps
+        from jaxgrasp.validate import servo_squeeze, validate_grasps
 
         extras = {k: v for k, v in res.items() if isinstance(v, np.ndarray)
                   and v.shape[:1] == (num,) and not k.endswith("_qpos")}
@@ -280,7 +280,16 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
                          squeeze_qpos=res["squeeze_qpos"], extras=extras)
         # Every raw candidate is validated (issue 5's success rate "before filtering");
         # the per-minute rates count only status-ok grasps that also hold.
+        # The main command's pipeline: servo-aware squeeze (unless --squeeze plan), then
+        # validation; its time counts with the validation's.
+        if squeeze == "both":  # A/B in the same run: the planned squeeze first
+            vp = validate_grasps(gs, backend="mujoco", workers=workers, progress=False)
+            held_p = vp.extras["valid/success"].astype(bool)
+            row.update(raw_success_rate_plan=float(held_p.mean()),
+                       success_rate_status_ok_plan=float(held_p[ok].mean()) if n_ok else float("nan"))
         t1 = time.perf_counter()
+        if squeeze in ("servo", "both"):
+            gs = servo_squeeze(gs)
         v = validate_grasps(gs, backend="mujoco", workers=workers, progress=False)
         t_val = time.perf_counter() - t1
         held = v.extras["valid/success"].astype(bool)
@@ -322,8 +331,8 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
             "valid = holds in MuJoCo",
             f"{'hand':<9}{'object':<26}{'N':>5}{'steps':>8}{'FC':>5}{'ok':>5}{'valid':>6}"
             f"{'wall s':>8}{'1-time s':>9}{'ok/min':>8}{'ok/min*':>8}{'valid/min*':>11}"
-            f"{'H bits':>7}{'PCA1':>6}{'held raw':>9}{'<1mm':>6}{'held|ok':>8}",
-            "-" * 142,
+            f"{'H bits':>7}{'PCA1':>6}{'held raw':>9}{'<1mm':>6}{'held|ok':>8}{'plan raw':>9}{'plan|ok':>8}",
+            "-" * 159,
         ]
         for r in e2e:
             lines.append(
@@ -335,12 +344,15 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
                 f"{_fmt(r['joint_entropy_bits'], '.2f'):>7}{_fmt(r['pca1_ratio'], '.2f'):>6}"
                 f"{_fmt(r.get('raw_success_rate'), '.0%'):>9}"
                 f"{_fmt(r.get('raw_success_rate_pen_lt_1mm'), '.0%'):>6}"
-                f"{_fmt(r.get('success_rate_status_ok'), '.0%'):>8}")
+                f"{_fmt(r.get('success_rate_status_ok'), '.0%'):>8}"
+                f"{_fmt(r.get('raw_success_rate_plan'), '.0%'):>9}"
+                f"{_fmt(r.get('success_rate_status_ok_plan'), '.0%'):>8}")
         lines += [
-            "-" * 142,
+            "-" * 159,
             "held raw: share of all candidates (before any filtering) that hold in MuJoCo "
             "(issue 5's success rate); <1mm: held and MuJoCo's penetration at the grasp "
-            "< 1 mm; held|ok: share of the ok ones.",
+            "< 1 mm; held|ok: share of the ok ones. plan raw / plan|ok (--squeeze both): the same "
+            "with the planned squeeze (J^T f / kp) instead of the servo-aware one, same run.",
             "* steady state: without the one-time costs (problem build + first-block compile);",
             "  valid/min includes the validation time. H: mean joint-angle entropy over the ok",
             f"  grasps ({e2e[0]['joint_entropy_max_bits']:.2f} bits max); PCA1: explained-variance "
@@ -371,6 +383,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--entropy-bins", type=int, default=10)
     p.add_argument("--no-validate", action="store_true", help="skip physics validation")
     p.add_argument("--workers", type=int, default=2, help="validation threads")
+    p.add_argument("--squeeze", choices=["servo", "plan", "both"], default="servo",
+                   help="squeeze targets as `jaxgrasp synthesize --squeeze`; 'both' also "
+                        "validates the planned squeeze in the same run (held raw, plan)")
     p.add_argument("--skip-end-to-end", action="store_true")
     p.add_argument("--out", default=os.path.join(HERE, "results", "bench_synthesis.json"))
     args = p.parse_args(argv)
@@ -397,7 +412,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"(b) {hand} x {name}: {args.num} candidates x {args.steps} steps", flush=True)
                 r = bench_end_to_end(hand, _object_path(name), args.num, args.steps,
                                      args.batch_size, args.entropy_bins, not args.no_validate,
-                                     args.workers)
+                                     args.workers, args.squeeze)
                 print(f"  ok {r['status_ok']}/{r['num']}, valid {r['valid']}, wall {r['wall_s']:.0f} s",
                       flush=True)
                 e2e.append(r)
