@@ -16,7 +16,10 @@ MuJoCo (`jaxgrasp.validate`'s own scene and plan, noslip 2) and reports per hand
   type (meshes are optimized as their bounding primitive, `jaxgrasp.collision`), and (b)
   after the protocol's approach with the object moved out of reach, i.e. where the
   position servos really stop (lag and friction dead band);
-* the largest joint tracking error at the end of that free approach.
+* the largest joint tracking error at the end of that free approach;
+* whether the squeezed state is an equilibrium at all: the closing phase with the object
+  held in place, then released without any test force; with the planned contact links
+  that do not touch then and the share of the normal force other links carry.
 
 With ``--what-if`` it also re-validates every file after `jaxgrasp.validate.servo_squeeze`
 (squeeze targets shifted by the joint step that closes those servo gaps) and prints the
@@ -110,7 +113,7 @@ def analyse(path: str) -> dict:
     from jaxgrasp import synthesis
     from jaxgrasp.io import load_grasps
     from jaxgrasp.validate import build_scene, make_plan
-    from jaxgrasp.validate._mujoco import _reset
+    from jaxgrasp.validate._mujoco import _reset, _test
     from jaxgrasp.validate._protocol import rotation_deg
 
     gs = load_grasps(path)
@@ -141,6 +144,8 @@ def analyse(path: str) -> dict:
     stage = np.full(N, "", dtype="<U10")
     speed = np.zeros(N)
     kin_gap, dyn_gap, is_mesh, jerr = [], [], [], np.zeros(N)
+    zero_hold, missing, other_share = np.zeros(N, bool), np.zeros(N), np.zeros(N)
+    obj_set = set(obj_geoms)
     t0 = time.perf_counter()
     for i in range(N):
         bodies = sorted({m.body(prefix + hand.body_names[problem.cand_body[c]]).id
@@ -184,6 +189,38 @@ def analyse(path: str) -> dict:
         dk.qpos[ha] = d.qpos[ha]
         mujoco.mj_forward(m, dk)
         dyn_gap.append(_link_gaps(m, dk, bodies, body_geoms, obj_geoms))
+        # Is the squeezed state an equilibrium? Closing with the object held in place
+        # (pose and velocity reset every step), then released with NO test force.
+        _reset(scene, plan, i, d)
+        pose0 = d.qpos[a:a + 7].copy()
+        for k in range(W):
+            d.mocap_pos[scene.mocap_id] = plan.mocap_pos[i, k]
+            d.mocap_quat[scene.mocap_id] = plan.mocap_quat[i, k]
+            d.ctrl[:] = plan.ctrl[i, k]
+            for _ in range(scene.protocol.steps_per_waypoint):
+                mujoco.mj_step(m, d)
+                d.qpos[a:a + 7] = pose0
+                d.qvel[odof:odof + 6] = 0.0
+        mujoco.mj_forward(m, d)
+        f_plan = f_other = 0.0
+        touching = set()
+        for c in range(d.ncon):
+            g1, g2 = (int(x) for x in d.contact.geom[c])
+            if (g1 in obj_set) == (g2 in obj_set):
+                continue
+            f6 = np.zeros(6)
+            mujoco.mj_contactForce(m, d, c, f6)
+            b = int(m.geom_bodyid[g2 if g1 in obj_set else g1])
+            touching.add(b)
+            if b in bodies:
+                f_plan += f6[0]
+            else:
+                f_other += f6[0]
+        other_share[i] = f_other / max(f_plan + f_other, 1e-12)
+        missing[i] = len(set(bodies) - touching)
+        disp, rot, div, _ = _test(scene, plan, i, d, np.zeros(3), True)
+        zero_hold[i] = (not div and disp < scene.protocol.max_displacement
+                        and rot < scene.protocol.max_rotation_deg)
     kin, dyn, mesh = (np.concatenate(x) for x in (kin_gap, dyn_gap, is_mesh))
     okk = np.concatenate([np.full(len(g), ok[i]) for i, g in enumerate(kin_gap)])
 
@@ -207,6 +244,12 @@ def analyse(path: str) -> dict:
         "gap_after_free_approach_ok": st(dyn[okk]),
         "joint_error_deg_median": float(np.degrees(np.median(jerr))),
         "joint_error_deg_p90": float(np.degrees(np.percentile(jerr, 90))),
+        "frozen_closing": {
+            "zero_force_hold": float(zero_hold.mean()),
+            "zero_force_hold_among_failed": float(zero_hold[~success].mean()) if (~success).any() else None,
+            "planned_links_not_touching_mean": float(missing.mean()),
+            "force_share_unplanned_links_mean": float(other_share.mean()),
+        },
         "seconds": time.perf_counter() - t0,
     }
     return res
@@ -220,7 +263,7 @@ def table(rows: list[dict]) -> str:
     hdr = (f"{'hand':8s} {'object':24s} {'N':>4s} {'held':>5s} {'pre-pen':>7s} {'approach':>8s} "
            f"{'squeeze':>7s} {'test':>5s} | {'ok':>4s} {'held':>5s} {'squeeze':>7s} {'test':>5s} | "
            f"{'v held':>6s} {'v fail':>6s} | {'gap prim':>8s} {'gap mesh':>8s} {'p90 mesh':>8s} "
-           f"{'gap servo':>9s} {'p90':>5s} | {'jerr°':>5s}")
+           f"{'gap servo':>9s} {'p90':>5s} | {'jerr°':>5s} | {'0-F hold':>8s} {'miss':>4s} {'other':>5s}")
     lines.append(hdr)
     lines.append("-" * len(hdr))
     for r in rows:
@@ -235,7 +278,10 @@ def table(rows: list[dict]) -> str:
             f"{v['held_median'] if v['held_median'] is not None else float('nan'):6.1f} "
             f"{v['failed_median'] if v['failed_median'] is not None else float('nan'):6.1f} | "
             f"{f(g['primitive']):>8s} {f(g['mesh']):>8s} {f(g['mesh'], 'p90_mm'):>8s} "
-            f"{f(gd):>9s} {f(gd, 'p90_mm'):>5s} | {r['joint_error_deg_median']:5.1f}")
+            f"{f(gd):>9s} {f(gd, 'p90_mm'):>5s} | {r['joint_error_deg_median']:5.1f} | "
+            f"{r['frozen_closing']['zero_force_hold']:8.0%} "
+            f"{r['frozen_closing']['planned_links_not_touching_mean']:4.1f} "
+            f"{r['frozen_closing']['force_share_unplanned_links_mean']:5.0%}")
     lines.append("-" * len(hdr))
     lines.append(
         "stages: where a failed grasp lost the object (> 5 mm or > 5 deg at the end of the "
@@ -245,7 +291,11 @@ def table(rows: list[dict]) -> str:
         "gap prim / mesh: MuJoCo distance (mm, mean) of the contact links to the object at "
         "grasp_qpos, for links whose collision geoms are primitives / meshes (ok grasps). "
         "gap servo: the same after the protocol's approach with the object out of reach "
-        "(where the servos stop). jerr: median of the largest joint tracking error there.")
+        "(where the servos stop). jerr: median of the largest joint tracking error there. "
+        "0-F hold: closing with the object held in place, then released with no test force: "
+        "share that stays put (< 5 cm, < 15 deg for 2 s), i.e. the squeezed state is an "
+        "equilibrium; miss: planned contact links not touching then (mean); other: share "
+        "of the normal force carried by links that are not contact links.")
     return "\n".join(lines)
 
 

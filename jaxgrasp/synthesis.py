@@ -30,7 +30,9 @@ Choices (documented defaults; nothing is tuned per hand or per object):
   the joint offset at which the hand's position servos apply the most robust internal
   force (`jaxgrasp.analysis.internal_force`: zero net wrench on the object) with a mean
   normal force of ``squeeze_force`` newtons, ``dq = K_p^-1 J^T f`` (per-joint gains from
-  the hand's actuators); plain normal forces where no internal force exists.
+  the hand's actuators); plain normal forces where no internal force exists. The CLI then
+  adds the joint motion the servos need to reach the contacts
+  (`jaxgrasp.validate.servo_squeeze`, which reads the ``contact_body`` output).
 * Physics-consistent geometry: a mesh object is optimized against the shape the
   validation collides with (``object_collision``, its hull by default), and penetration
   is measured at the hand primitives' cores and edges (`jaxgrasp.collision.CoreSamples`);
@@ -661,6 +663,9 @@ def finalize(problem: GraspProblem, state: GraspBatch, config: SynthesisConfig) 
         "contact_points": x,
         "contact_normals": n_in,
         "contact_idx": np.asarray(state.contact_idx),
+        # The hand body of every contact (into hand.body_names): what physics-side tools
+        # (`jaxgrasp.validate.servo_squeeze`) need to find the contact links.
+        "contact_body": np.asarray(problem.cand_body, np.int64)[np.asarray(state.contact_idx)],
     }
     for k in TERMS + ("total",):
         out[f"energy/{k}"] = np.asarray(terms[k])
@@ -747,9 +752,8 @@ def synthesize(
         if checkpoint is not None:
             _save_checkpoint(checkpoint, run_key, done)
     out = {k: np.concatenate([r[k] for r in results])[: config.num] for k in results[0]}
-    # The hand body of every contact (into hand.body_names): what physics-side tools
-    # (`jaxgrasp.validate.servo_squeeze`) need to find the contact links.
-    out["contact_body"] = np.asarray(problem.cand_body, np.int64)[out["contact_idx"]]
+    if "contact_body" not in out:  # chunks from a checkpoint written before it existed
+        out["contact_body"] = np.asarray(problem.cand_body, np.int64)[out["contact_idx"]]
     out["energy_curve"] = np.stack(curves)
     out["info"] = {
         "seconds": time.time() - t_start,

@@ -130,6 +130,9 @@ def test_run_outputs(run):
     assert np.all(run["max_contact_distance"][ok] <= CONFIG.max_contact_distance)
     for k in TERMS:
         assert np.all(np.isfinite(run[f"energy/{k}"])), k
+    # The link of every contact, for physics-side tools (validate.servo_squeeze).
+    bodies = np.asarray(run["problem"].cand_body)[run["contact_idx"]]
+    np.testing.assert_array_equal(run["contact_body"], bodies)
 
 
 def test_polish_keeps_contacts_and_pushes_penetration_out(problem):
@@ -196,6 +199,9 @@ def test_cli_writes_a_grasp_file(tmp_path, capsys):
     gs = io.load_grasps(str(out))
     assert len(gs) == 6 and gs.hand == "allegro"
     assert "energy/total" in gs.extras and "status" in gs.extras
+    # The default servo squeeze ran: its per-grasp gap and run record are in the file.
+    assert gs.extras["contact_body"].shape == gs.extras["contact_idx"].shape
+    assert gs.extras["servo/gap"].shape == (6,) and "servo_squeeze" in gs.meta
     assert "exact force closure" in capsys.readouterr().out
     assert not os.path.exists(str(out) + ".partial.npz")  # the checkpoint goes on success
     assert gs.meta["resumed_chunks"] == []

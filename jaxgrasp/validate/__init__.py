@@ -25,6 +25,10 @@ Labels are written as extras: ``valid/success`` (N,), ``valid/displacement`` (N,
 ``valid/diverged`` (N,), ``valid/status`` (N,) ("ok", "moved",
 "pregrasp_penetration", "diverged").
 
+`servo_squeeze` (used by ``jaxgrasp synthesize`` before validating) is not part of the
+protocol: it rewrites a file's squeeze targets so that the hand's own position servos,
+which stop short of the planned contacts, reach them (see its module).
+
 Deviations from DexGraspBench (measured in experiments/bench_validation.py and tests):
 - The closing phase, identical for the six directions, runs once per grasp and its
   state is copied into each test (bit-identical to re-running it; a test checks).
