@@ -135,6 +135,12 @@ def test_servo_squeeze_batched_equals_one_by_one(power_grasp):
         extras={"contact_body": np.array([bodies, bodies])},
     )
     both = servo_squeeze(two)
+    # A non-finite candidate (synthesis status 4) passes through untouched.
+    bad = dataclasses.replace(two, squeeze_qpos=np.where(np.arange(2)[:, None] == 1, np.nan,
+                                                         two.squeeze_qpos))
+    out = servo_squeeze(bad)
+    np.testing.assert_array_equal(out.squeeze_qpos[0], both.squeeze_qpos[0])
+    assert np.all(np.isnan(out.squeeze_qpos[1])) and np.isnan(out.extras["servo/gap"][1])
     for i in range(2):
         one = servo_squeeze(two.select(np.arange(2) == i))
         np.testing.assert_array_equal(both.squeeze_qpos[i], one.squeeze_qpos[0])

@@ -133,7 +133,8 @@ def servo_squeeze(
         A new `GraspSet`: ``squeeze_qpos`` changed (clipped to the joint limits),
         ``servo/gap`` (N,) the mean gap of the contact links after the uncorrected
         approach (m; NaN where none was within 2 cm), stale ``valid/*`` labels dropped,
-        and ``meta["servo_squeeze"]``.
+        and ``meta["servo_squeeze"]``. Grasps with non-finite poses are left as they are
+        (gap NaN).
     """
     import mujoco
 
@@ -176,6 +177,9 @@ def servo_squeeze(
         hdof = np.asarray(scene.hand_dadr)
         ha = np.asarray(scene.hand_qadr)
         for i in idx:
+            rows = (gs.pregrasp_qpos[i], gs.grasp_qpos[i], sq[i], gs.obj_pose[i])
+            if not all(np.all(np.isfinite(r)) for r in rows):
+                continue  # a non-finite candidate (synthesis status 4) keeps its squeeze
             bodies = np.unique(body_ids[contact_body[i]])
             rows_i = [i]
             ref = make_plan(scene, gs.pregrasp_qpos[rows_i], gs.grasp_qpos[rows_i],
