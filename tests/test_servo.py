@@ -13,7 +13,7 @@ import pytest
 from jaxgrasp.hand import load_hand
 from jaxgrasp.io import GraspSet
 from jaxgrasp.validate import build_scene, grasps_by_closing, make_plan, servo_squeeze
-from jaxgrasp.validate._mujoco import _reset
+from jaxgrasp.validate._mujoco import _drive, _reset
 
 CAN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "objects",
                    "ycb_005_tomato_soup_can.obj")
@@ -52,11 +52,7 @@ def _free_gaps(scene, gs, i, joints_target, bodies) -> np.ndarray:
     _reset(scene, plan, 0, d)
     d.qpos[scene.obj_qadr:scene.obj_qadr + 3] += 5.0
     mujoco.mj_forward(m, d)
-    for k in range(scene.protocol.n_waypoints):
-        d.mocap_pos[scene.mocap_id] = plan.mocap_pos[0, k]
-        d.mocap_quat[scene.mocap_id] = plan.mocap_quat[0, k]
-        d.ctrl[:] = plan.ctrl[0, k]
-        mujoco.mj_step(m, d, nstep=scene.protocol.steps_per_waypoint)
+    _drive(scene, plan, 0, d, range(scene.protocol.n_waypoints))  # the protocol's approach
     dk.qpos[:] = make_plan(scene, gs.pregrasp_qpos[[i]], gs.grasp_qpos[[i]],
                            gs.squeeze_qpos[[i]], gs.obj_pose[[i]]).grasp_qpos[0]
     dk.qpos[scene.hand_qadr] = d.qpos[scene.hand_qadr]

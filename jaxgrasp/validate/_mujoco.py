@@ -75,18 +75,24 @@ def _diverged(scene: Scene, d, pos0: np.ndarray) -> bool:
     )
 
 
-def _close(scene: Scene, plan: Plan, i: int, d) -> bool:
-    """Reset and run the closing phase in ``d``; False if it diverged."""
+def _drive(scene: Scene, plan: Plan, i: int, d, waypoints) -> None:
+    """Step ``d`` through the given closing waypoints of grasp ``i`` (wrist by the mocap,
+    joints by the actuator controls), ``steps_per_waypoint`` steps each."""
     import mujoco
 
     m = scene.model
-    _reset(scene, plan, i, d)
     spw = scene.protocol.steps_per_waypoint
-    for k in range(plan.ctrl.shape[1]):
+    for k in waypoints:
         d.mocap_pos[scene.mocap_id] = plan.mocap_pos[i, k]
         d.mocap_quat[scene.mocap_id] = plan.mocap_quat[i, k]
         d.ctrl[:] = plan.ctrl[i, k]
         mujoco.mj_step(m, d, nstep=spw)
+
+
+def _close(scene: Scene, plan: Plan, i: int, d) -> bool:
+    """Reset and run the closing phase in ``d``; False if it diverged."""
+    _reset(scene, plan, i, d)
+    _drive(scene, plan, i, d, range(plan.ctrl.shape[1]))
     return not _diverged(scene, d, plan.obj_pos0[i])
 
 

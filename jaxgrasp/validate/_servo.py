@@ -70,18 +70,13 @@ def _free_approach(scene, plan, d) -> None:
     """The protocol's approach segment in ``d`` with the object out of reach."""
     import mujoco
 
-    from ._mujoco import _reset
+    from ._mujoco import _drive, _reset
 
-    m = scene.model
     _reset(scene, plan, 0, d)
     a = scene.obj_qadr
     d.qpos[a:a + 3] += _OUT_OF_REACH
-    mujoco.mj_forward(m, d)
-    for k in range(scene.protocol.n_waypoints):
-        d.mocap_pos[scene.mocap_id] = plan.mocap_pos[0, k]
-        d.mocap_quat[scene.mocap_id] = plan.mocap_quat[0, k]
-        d.ctrl[:] = plan.ctrl[0, k]
-        mujoco.mj_step(m, d, nstep=scene.protocol.steps_per_waypoint)
+    mujoco.mj_forward(scene.model, d)
+    _drive(scene, plan, 0, d, range(scene.protocol.n_waypoints))
 
 
 def _gaps(scene, dk, bodies, link_geoms, hdof):
