@@ -113,7 +113,7 @@ def analyse(path: str) -> dict:
     from jaxgrasp import synthesis
     from jaxgrasp.io import load_grasps
     from jaxgrasp.validate import build_scene, make_plan
-    from jaxgrasp.validate._mujoco import _reset, _test
+    from jaxgrasp.validate._mujoco import _drive, _reset, _test
     from jaxgrasp.validate._protocol import rotation_deg
 
     gs = load_grasps(path)
@@ -158,16 +158,12 @@ def analyse(path: str) -> dict:
         _reset(scene, plan, i, d)
         lost = None
         W = plan.ctrl.shape[1]
-        for k in range(W):
-            d.mocap_pos[scene.mocap_id] = plan.mocap_pos[i, k]
-            d.mocap_quat[scene.mocap_id] = plan.mocap_quat[i, k]
-            d.ctrl[:] = plan.ctrl[i, k]
-            mujoco.mj_step(m, d, nstep=scene.protocol.steps_per_waypoint)
-            if k in (W // 2 - 1, W - 1) and lost is None:
-                disp = np.linalg.norm(d.qpos[a:a + 3] - plan.obj_pos0[i])
-                rot = float(rotation_deg(plan.obj_quat0[i], d.qpos[a + 3:a + 7]))
-                if not np.isfinite(disp) or disp > LOST_DISP or rot > LOST_ROT:
-                    lost = "approach" if k < W - 1 else "squeeze"
+        for segment, waypoints in (("approach", range(W // 2)), ("squeeze", range(W // 2, W))):
+            _drive(scene, plan, i, d, waypoints)
+            disp = np.linalg.norm(d.qpos[a:a + 3] - plan.obj_pos0[i])
+            rot = float(rotation_deg(plan.obj_quat0[i], d.qpos[a + 3:a + 7]))
+            if lost is None and (not np.isfinite(disp) or disp > LOST_DISP or rot > LOST_ROT):
+                lost = segment
         speed[i] = np.linalg.norm(d.qvel[odof:odof + 3])
         if success[i]:
             stage[i] = "held"
@@ -179,11 +175,7 @@ def analyse(path: str) -> dict:
         _reset(scene, plan, i, d)
         d.qpos[a:a + 3] += 10.0
         mujoco.mj_forward(m, d)
-        for k in range(W // 2):
-            d.mocap_pos[scene.mocap_id] = plan.mocap_pos[i, k]
-            d.mocap_quat[scene.mocap_id] = plan.mocap_quat[i, k]
-            d.ctrl[:] = plan.ctrl[i, k]
-            mujoco.mj_step(m, d, nstep=scene.protocol.steps_per_waypoint)
+        _drive(scene, plan, i, d, range(W // 2))
         jerr[i] = np.max(np.abs(d.qpos[ha] - plan.grasp_qpos[i][ha]))
         dk.qpos[:] = plan.grasp_qpos[i]
         dk.qpos[ha] = d.qpos[ha]
