@@ -125,6 +125,10 @@ class SynthesisConfig:
     # MuJoCo collides a mesh geom; the validation default) or "coacd" (convex
     # decomposition, needs the coacd package); None: the raw mesh.
     object_collision: str | None = "hull"
+    # Mesh links of the hand likewise: "hull" (their convex hull, as MuJoCo collides
+    # them) or "bounding" (the smallest bounding box/capsule/sphere; see
+    # `jaxgrasp.collision.hand_geometry`).
+    hand_mesh: str = "hull"
     n_object_points: int = 384  # object-into-hand samples (192 let more pre-grasps penetrate)
     table_height: float | None = None
     weights: EnergyWeights = field(default_factory=EnergyWeights)
@@ -204,7 +208,8 @@ def build_problem(
     hand = hand_spec if isinstance(hand_spec, HandModel) else load_hand(hand_spec)
     if config.object_collision is not None:
         obj = _geometry.collision_object(obj, config.object_collision)
-    geom = _collision.hand_geometry(hand_spec if isinstance(hand_spec, str) else hand.source, hand)
+    geom = _collision.hand_geometry(hand_spec if isinstance(hand_spec, str) else hand.source, hand,
+                                    mesh=config.hand_mesh)
     cands = _collision.contact_candidates(geom, hand)
     hs = _collision.hand_surface_points(geom, config.n_hand_points_per_geom)
     cores = _collision.hand_core_points(geom, config.core_spacing)

@@ -30,6 +30,7 @@ from jaxgrasp.hand import HandSpecError, resolve_hand_spec
 SDF_TOL = 1e-9  # float64 agreement with closed forms / MuJoCo's exact primitives
 MJ_TOL = 1e-6  # MuJoCo's box-sphere/capsule-sphere distance (its own float64 path)
 F32_TOL = 1e-5  # float32 vs float64, metres
+HULL_TOL = 2.5e-3  # exact mesh hull inside its 32-plane bounding polytope, at most
 
 MENAGERIE = [
     "menagerie:wonik_allegro/right_hand",
@@ -151,6 +152,140 @@ def test_hand_sdf_matches_mujoco_geom_distance(rng):
             n_in += 1
             assert ours[k] < 1e-4, f"hand_sdf at point {k} should be inside: {ours[k]}"
     assert n_out >= 5 and n_in >= 3, (n_out, n_in)
+
+
+@pytest.mark.parametrize("spec", [MENAGERIE[1], MENAGERIE[2]])
+def test_mesh_hulls_bound_the_mesh_and_match_mujoco(spec, rng):
+    """Mesh geoms (Shadow's and LEAP's fingertips) are kept as their convex hull: the
+    polytope of support planes contains every mesh vertex and touches it on each plane;
+    the exact hull's surface lies close inside it (fingertips: 0.13-0.33 mm mean); its
+    stored vertices are the polytope's corners; and against
+    MuJoCo's own distance to the mesh geom (mj_geomDistance, which collides the mesh's
+    hull), hand_sdf is a lower bound outside, within HULL_TOL of it 3 mm off the faces,
+    and at most the exact hull's SDF inside."""
+    from jaxgrasp.collision._samples import _hull_pool
+
+    _needs(spec)
+    hand, geom = _loaded(spec)
+    assert geom.hull_body and all(k != "mesh->box" for k in geom.geom_kinds)
+    m0 = mujoco.MjModel.from_xml_path(resolve_hand_spec(spec))
+    N, off = np.asarray(geom.hull_normal), np.asarray(geom.hull_offset)
+    np.testing.assert_allclose(np.linalg.norm(N, axis=-1), 1.0, atol=1e-12)
+    for k, g in enumerate(geom.hull_geom):
+        mid = int(m0.geom_dataid[g])
+        a, n = int(m0.mesh_vertadr[mid]), int(m0.mesh_vertnum[mid])
+        v = np.asarray(m0.mesh_vert[a:a + n], np.float64)
+        s_v = v @ N[k].T - off[k]  # (n, F)
+        assert s_v.max() < 1e-12, "a mesh vertex outside its polytope"
+        np.testing.assert_allclose(s_v.max(axis=0), 0.0, atol=1e-12, err_msg="support planes")
+        pts, _ = _hull_pool(v, 500)  # on the exact hull of the mesh
+        gap = -(pts @ N[k].T - off[k]).max(axis=1)
+        # hull_vert are the polytope's vertices: on the planes, inside all of them
+        pv = np.asarray(geom.hull_vert[k]) @ N[k].T - off[k]
+        assert pv.max() < 1e-9 and (np.abs(pv) < 1e-9).sum(axis=1).min() >= 3
+        diameter = np.linalg.norm(v.max(0) - v.min(0))
+        assert gap.min() > -1e-12, k
+        # fingertips (~40 mm): at most 2.5 mm, 0.5 mm on average
+        assert gap.max() < 0.06 * diameter and gap.mean() < 0.012 * diameter, (k, gap.max())
+    # Against MuJoCo at a random posture, near the fingertip hulls.
+    m = _probe_model(spec)
+    d = mujoco.MjData(m)
+    probe = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "jaxgrasp_probe")
+    q = _q_random(hand, rng, 1)[0]
+    d.qpos[:] = q
+    mujoco.mj_kinematics(m, d)
+    T = np.asarray(_fk(spec)(q))
+    ids = {g: g + 1 for g in geom.hull_geom}  # the world probe comes first (unnamed geoms)
+    assert int(m.geom_type[probe]) == int(mujoco.mjtGeom.mjGEOM_SPHERE) and probe < min(ids.values())
+    for g, gp in ids.items():
+        assert m.geom_dataid[gp] == m0.geom_dataid[g] and m.geom_type[gp] == m0.geom_type[g]
+    body_geoms = {}  # every collision geom of a body (LEAP's tips are a mesh and boxes)
+    for gid in geom.geom_ids:
+        body_geoms.setdefault(int(m0.geom_bodyid[gid]) - 1, []).append(gid)
+    n_out = n_in = 0
+    for k, g in enumerate(geom.hull_geom[-4:]):
+        kk = geom.hull_geom.index(g)
+        Tbh = np.asarray(geom.hull_T[kk])
+        Tw = T[geom.hull_body[kk]] @ Tbh
+        pts, nrm = _hull_pool(np.asarray(geom.hull_vert[kk]), 12)
+        for off_n in (-0.002, 0.003, 0.008):
+            xh = pts + off_n * nrm  # hull frame
+            x = xh @ Tw[:3, :3].T + Tw[:3, 3]  # world, for MuJoCo
+            xb = xh @ Tbh[:3, :3].T + Tbh[:3, 3]  # body frame
+            ours = _isolated_body_sdf(geom, geom.hull_body[kk], xb)
+            exact = _exact_body_sdf_np(geom, geom.hull_body[kk], xb)
+            for xi, oi, ei in zip(x, ours, exact):
+                d.geom_xpos[probe] = xi
+                ref = min(mujoco.mj_geomDistance(m, d, gb + 1, probe, 1.0, None)
+                          for gb in body_geoms[geom.hull_body[kk]]) + 1e-4
+                if off_n < 0:  # polytope SDF <= exact hull SDF (it bounds the hull)
+                    n_in += ei < 0
+                    assert oi <= ei + 1e-12, f"inside point of hull {kk}: {oi} vs {ei}"
+                else:
+                    n_out += 1
+                    assert oi <= ref + 1e-6, f"not a lower bound: {oi} vs {ref}"
+                    if off_n < 0.005:  # near the surface (farther out: only a bound)
+                        assert oi > ref - HULL_TOL, f"too loose: {oi} vs {ref}"
+    assert n_in > 20 and n_out > 40
+
+
+def test_hull_sdf_derivative_is_the_attaining_planes(rng):
+    """The custom JVP of the boxes-and-hulls minimum equals autodiff of the plain minimum
+    over primitives and maximum over planes, forward and reverse, in the joints and the
+    points (Shadow: 26 boxes and capsules, 6 mesh hulls)."""
+    from jaxgrasp.collision import _sdf
+
+    spec = MENAGERIE[1]
+    _needs(spec)
+    hand, geom = _loaded(spec)
+    q = jnp.asarray(_q_random(hand, rng, 1)[0])
+    T0 = np.asarray(_fk(spec)(q))
+    tips = np.stack([T0[b, :3, 3] for b in geom.hull_body[1:]])
+    pts = jnp.asarray(np.repeat(tips, 20, 0) + rng.normal(size=(20 * len(tips), 3)) * 0.012)
+
+    def f(q, p):
+        return hand_sdf(geom, forward_kinematics(hand, q), p)
+
+    def plain(Rt, x, h, r, N, off):  # autodiff of min over boxes and max over planes
+        G = h.shape[0]
+        rel = x[..., :, None, :] - Rt[..., None, :G, :, 3]
+        xl = jnp.einsum("...gji,...pgj->...pgi", Rt[..., :G, :, :3], rel)
+        d_b = _sdf._rounded_box_local(xl, _sdf._bcast(h, xl.shape), _sdf._bcast(r, xl.shape[:-1]))
+        rel = x[..., :, None, :] - Rt[..., None, G:, :, 3]
+        xl = jnp.einsum("...gji,...pgj->...pgi", Rt[..., G:, :, :3], rel)  # (P, H, 3)
+        s = jnp.einsum("...phi,hfi->...phf", xl, N)
+        d_h = jnp.max(s - _sdf._bcast(off, s.shape), axis=-1)
+        return jnp.minimum(jnp.min(d_b, axis=-1), jnp.min(d_h, axis=-1))
+
+    got = (f(q, pts), jax.jacrev(f)(q, pts), jax.jacfwd(f)(q, pts),
+           jax.grad(lambda p: f(q, p).sum())(pts))
+    orig = _sdf._mixed_union_sdf
+    try:
+        _sdf._mixed_union_sdf = plain
+        want = (f(q, pts), jax.jacrev(f)(q, pts), jax.jacrev(f)(q, pts),
+                jax.grad(lambda p: f(q, p).sum())(pts))
+    finally:
+        _sdf._mixed_union_sdf = orig
+    assert np.abs(np.asarray(got[3])).sum() > 0
+    for a, b, what in zip(got, want, ("value", "jacrev", "jacfwd", "d/dpoints")):
+        np.testing.assert_allclose(a, b, atol=1e-12, err_msg=what)
+    # float32: the same values to float32 rounding, finite gradients
+    f32 = jax.jit(lambda q, p: hand_sdf(geom, forward_kinematics(hand, q), p))
+    d32 = f32(jnp.asarray(q, jnp.float32), jnp.asarray(pts, jnp.float32))
+    assert d32.dtype == jnp.float32
+    np.testing.assert_allclose(np.asarray(d32), np.asarray(got[0]), atol=F32_TOL)
+    g32 = jax.grad(lambda q: f32(q, jnp.asarray(pts, jnp.float32)).sum())(jnp.asarray(q, jnp.float32))
+    assert np.isfinite(np.asarray(g32)).all()
+
+
+def test_mesh_bounding_option_keeps_the_old_primitives():
+    spec = MENAGERIE[1]
+    _needs(spec)
+    hand, _ = _loaded(spec)
+    g = hand_geometry(spec, hand, mesh="bounding")
+    assert not g.hull_body and any(k.startswith("mesh->") for k in g.geom_kinds)
+    with pytest.raises(ValueError, match="mesh must be"):
+        hand_geometry(spec, hand, mesh="convex")
 
 
 def test_hand_sdf_batched_equals_loop(rng):
@@ -334,6 +469,28 @@ def test_no_collision_geoms_is_a_clear_error(tmp_path):
 # --------------------------------------------------------------------------------------
 
 
+def _exact_body_sdf_np(geom, body, x):
+    """Exact SDF (inside and on the surface) of a body's primitives, mesh hulls as the
+    convex hull of their polytope's vertices (SciPy's Qhull facets, independent of the
+    planes jaxgrasp evaluates)."""
+    from scipy.spatial import ConvexHull
+
+    from jaxgrasp.collision._samples import _primitives
+
+    d = np.full(len(x), np.inf)
+    for kind, b, T, size in _primitives(geom):
+        if b != body:
+            continue
+        xl = (x - T[:3, 3]) @ T[:3, :3]
+        if kind == "hull":
+            eq = ConvexHull(np.unique(size[2], axis=0)).equations  # n . x + c <= 0 inside
+            val = (xl @ eq[:, :3].T + eq[:, 3]).max(axis=1)
+        else:
+            val = _primitive_sdf_np(kind, size, xl)
+        d = np.minimum(d, val)
+    return d
+
+
 def _isolated_body_sdf(geom, body, x):
     """SDF to body's primitives alone: every other body moved 100 m away."""
     T = np.broadcast_to(np.eye(4), (geom.n_bodies, 4, 4)).copy()
@@ -351,8 +508,10 @@ def test_contact_candidates(spec):
     np.testing.assert_allclose(np.linalg.norm(N, axis=1), 1.0, atol=1e-12, err_msg="unit normals")
     for b in set(c.body):
         sel = np.array(c.body) == b
-        d = _isolated_body_sdf(geom, b, P[sel])
+        d = _exact_body_sdf_np(geom, b, P[sel])
         assert np.abs(d).max() < SDF_TOL, f"{hand.body_names[b]}: candidates off the surface"
+        d_jax = _isolated_body_sdf(geom, b, P[sel])  # hand_sdf: the same surface
+        assert np.abs(d_jax).max() < SDF_TOL, f"{hand.body_names[b]}: hand_sdf {d_jax}"
     # Every finger has candidates on its distal link (the body named after the finger or
     # a body welded to it), including tip-cap candidates.
     kind, finger = np.array(c.kind), np.array(c.finger)
@@ -433,13 +592,15 @@ def test_hand_core_points_measure_penetration():
         hand_core_points(geom, 0.0)
 
 
-def test_hand_surface_points():
-    hand, geom = _loaded("allegro")
+@pytest.mark.parametrize("spec", ["allegro", MENAGERIE[1]])
+def test_hand_surface_points(spec):
+    _needs(spec)
+    hand, geom = _loaded(spec)
     s = hand_surface_points(geom, 8)
     assert len(s) > 8 * 10
     P = np.asarray(s.points)
     for b in set(s.body):
         sel = np.array(s.body) == b
-        assert np.abs(_isolated_body_sdf(geom, b, P[sel])).max() < SDF_TOL
-    Pw, _ = candidates_world(s, _fk("allegro")(hand.joint_ref))
+        assert np.abs(_exact_body_sdf_np(geom, b, P[sel])).max() < SDF_TOL
+    Pw, _ = candidates_world(s, _fk(spec)(hand.joint_ref))
     assert Pw.shape == (len(s), 3)

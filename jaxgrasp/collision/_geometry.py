@@ -1,7 +1,8 @@
 """Collision primitives of a hand, extracted from its MJCF (the `HandGeometry` pytree).
 
 Every collision geom of the hand (``contype | conaffinity != 0``, or named in an explicit
-``<pair>``) becomes one capsule, box or sphere fixed in the frame of its body. Body frames
+``<pair>``) becomes one capsule, box, sphere or convex polytope (a *hull*) fixed in the
+frame of its body. Body frames
 are those of `forward_kinematics` (MuJoCo's ``xpos``/``xmat``), so a geom's local pose is
 ``T_body^-1 T_geom`` at ``qpos0``.
 
@@ -11,14 +12,29 @@ Approximations (MuJoCo type -> jaxgrasp primitive):
         the cylinder's end faces on the axis and lose the rims (at most r(1 - 1/sqrt 2)
         inside the rim edge); h < r (a disc) -> box (r, r, h), whose corners stick out
         by r(sqrt 2 - 1) in the disc plane. Both keep the length and the radius.
-    ellipsoid, mesh: the smallest-volume *bounding* primitive of its points among
-        {oriented box, capsule along the longest axis, sphere}. Mesh vertices are stored
-        by MuJoCo in the geom frame, which the compiler places at the mesh's inertia
-        frame (principal axes), so the box is the vertices' axis-aligned bound in that
-        frame (the same box as ``geom_aabb``). Bounding, so a mesh never penetrates
-        an object without its primitive doing so; the price is a little padding.
+    mesh (default ``mesh="hull"``): MuJoCo collides a mesh geom as the convex hull of
+        its vertices. jaxgrasp bounds that hull by a polytope of `HULL_PLANES` support
+        planes: the hull's largest faces (coplanar triangles merged), then evenly spread
+        directions, each plane moved out to touch the hull. Signed distances (max over
+        planes: exact inside the polytope, a lower bound outside), surface samples and
+        contact candidates all use that one polytope, so that penetration and contact
+        terms agree. Measured on the Shadow and LEAP fingertip meshes, the hull's surface
+        lies 0.13-0.33 mm (mean; 0.9-1.5 mm p95) inside the polytope with 32 planes,
+        against 1.0-1.5 mm (2.4-3.9 mm p95) inside the bounding box used before.
+        (Candidates on the exact hull with the polytope for penetration put the two in
+        conflict: measured on Shadow, 36% of the grasps left the dense object samples
+        more than 1 mm inside the polytope.)
+    ellipsoid, and mesh with ``mesh="bounding"``: the smallest-volume *bounding*
+        primitive of its points among {oriented box, capsule along the longest axis,
+        sphere}. Mesh vertices are stored by MuJoCo in the geom frame, which the
+        compiler places at the mesh's inertia frame (principal axes), so the box is the
+        vertices' axis-aligned bound in that frame (the same box as ``geom_aabb``).
+        Bounding, so a mesh never penetrates an object without its primitive doing so;
+        the price is padding (experiments/failure_modes.py measured the planned contacts
+        on Shadow's mesh fingertips 2.6 mm mean / 4.8 mm p90 off the mesh MuJoCo collides).
 
 Self-collision works on swept spheres (capsules) only: spheres and capsules as they are,
+a hull as the capsules of its bounding primitive,
 and a box with half-sizes a >= b >= c as ``round(b / c)`` (at least 1) parallel
 capsules of radius c along its longest axis, spread over its middle axis (a single
 capsule of a flat palm slab would bulge far out of its faces). The capsules end c short
@@ -67,14 +83,21 @@ class HandGeometry:
         sphere_radius: (Ns,).
         self_a, self_b: (Nq, 3) end points of the self-collision capsules (body frames).
         self_radius: (Nq,).
+        hull_T: (Nh, 4, 4) pose of each hull's frame (the mesh geom's) in its body frame.
+        hull_normal, hull_offset: (Nh, F, 3), (Nh, F) the bounding polytope of each
+            hull, ``{x : hull_normal @ x <= hull_offset}`` in the hull frame (unit
+            outward normals).
+        hull_vert: (Nh, V, 3) the vertices of that polytope (padded by repeating the
+            last one), where surface samples and contact candidates are drawn.
 
     Static metadata:
         capsule_body, box_body, sphere_body, self_body: body index of each primitive
-            (into ``hand.body_names``).
-        capsule_geom, box_geom, sphere_geom, self_geom: the MuJoCo geom id it came from.
+            (into ``hand.body_names``); ``hull_body`` likewise.
+        capsule_geom, box_geom, sphere_geom, hull_geom, self_geom: the MuJoCo geom id it
+            came from.
         self_pairs: (i, j) index pairs into the self-collision capsules, i < j.
         geom_ids, geom_kinds: every collision geom of the MJCF and what it became, e.g.
-            ``"mesh->box"``, ``"cylinder->capsule"``, ``"box"``.
+            ``"mesh->hull"``, ``"mesh->box"``, ``"cylinder->capsule"``, ``"box"``.
         geom_names: names of those geoms (``geom<id>`` when unnamed).
         body_names: the hand's body names (to check that a geometry fits a hand).
         body_loops: body index pairs joined by a connect/weld equality (closed
@@ -91,6 +114,10 @@ class HandGeometry:
     self_a: jax.Array
     self_b: jax.Array
     self_radius: jax.Array
+    hull_T: jax.Array
+    hull_normal: jax.Array
+    hull_offset: jax.Array
+    hull_vert: jax.Array
     capsule_body: tuple[int, ...] = _static()
     box_body: tuple[int, ...] = _static()
     sphere_body: tuple[int, ...] = _static()
@@ -105,11 +132,14 @@ class HandGeometry:
     geom_names: tuple[str, ...] = _static()
     body_names: tuple[str, ...] = _static()
     body_loops: tuple[tuple[int, int], ...] = _static(())
+    hull_body: tuple[int, ...] = _static(())
+    hull_geom: tuple[int, ...] = _static(())
     source: str = _static("")
 
     @property
     def n_primitives(self) -> int:
-        return len(self.capsule_body) + len(self.box_body) + len(self.sphere_body)
+        return (len(self.capsule_body) + len(self.box_body) + len(self.sphere_body)
+                + len(self.hull_body))
 
     @property
     def n_bodies(self) -> int:
@@ -123,7 +153,7 @@ class HandGeometry:
         """One line per MuJoCo collision geom: id, name, body, what it became."""
         rows = []
         body_of = {}
-        for kind in ("capsule", "box", "sphere"):
+        for kind in ("capsule", "box", "sphere", "hull"):
             for g, b in zip(getattr(self, f"{kind}_geom"), getattr(self, f"{kind}_body")):
                 body_of[g] = b
         for g, name, kind in zip(self.geom_ids, self.geom_names, self.geom_kinds):
@@ -134,6 +164,7 @@ class HandGeometry:
         return (
             f"HandGeometry(source={self.source!r}, capsules={len(self.capsule_body)}, "
             f"boxes={len(self.box_body)}, spheres={len(self.sphere_body)}, "
+            f"hulls={len(self.hull_body)}, "
             f"self_capsules={len(self.self_body)}, self_pairs={len(self.self_pairs)})"
         )
 
@@ -188,6 +219,82 @@ def _fit_points(v: np.ndarray) -> tuple[str, np.ndarray, np.ndarray]:
     return kind, T, size
 
 
+HULL_PLANES = 32  # support planes of a mesh hull's bounding polytope
+_HULL_FACE_SHARE = 0.5  # at most this share of them from the hull's own largest faces
+_HULL_PLANE_SEPARATION = np.cos(np.radians(12.0))  # no two planes closer than 12 degrees
+
+
+def _fibonacci_dirs(n: int) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    phi = np.pi * (1.0 + 5.0**0.5) * i
+    r = np.sqrt(np.maximum(1.0 - z * z, 0.0))
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+
+
+def convex_hull_mesh(v: np.ndarray):
+    """The convex hull of points v (k, 3) as a trimesh.Trimesh (what MuJoCo collides)."""
+    import trimesh
+
+    if len(v) < 4 or np.linalg.matrix_rank(v[1:] - v[0], tol=1e-9) < 3:
+        raise ValueError(f"a mesh hull needs 4 points not in a plane, got {len(v)}")
+    return trimesh.convex.convex_hull(np.asarray(v, np.float64))
+
+
+def hull_planes(v: np.ndarray, n_planes: int = HULL_PLANES) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding polytope of points v (k, 3): (normals (F, 3), offsets (F,)) with
+    ``normals @ x <= offsets`` for every x in the hull and F = n_planes.
+
+    Planes: the hull's largest faces first (coplanar triangles merged, area-ordered, up to
+    half of the planes), then Fibonacci directions, skipping any direction within 12
+    degrees of a plane already taken; every plane is a support plane (its offset is the
+    largest ``n . v``), so the polytope touches the hull on each of them.
+    """
+    if n_planes < 4:
+        raise ValueError(f"n_planes must be at least 4 (a tetrahedron), got {n_planes}")
+    hull = convex_hull_mesh(v)
+    fn, fa = np.asarray(hull.face_normals), np.asarray(hull.area_faces)
+    key, inv = np.unique(np.round(fn, 3), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    area = np.bincount(inv, fa, minlength=len(key))
+    merged = np.zeros((len(key), 3))
+    np.add.at(merged, inv, fn * fa[:, None])
+    merged /= np.maximum(np.linalg.norm(merged, axis=1, keepdims=True), 1e-300)
+    chosen: list[np.ndarray] = []
+
+    def far(u: np.ndarray) -> bool:
+        return all(float(u @ c) < _HULL_PLANE_SEPARATION for c in chosen)
+
+    for k in np.argsort(-area, kind="stable"):
+        if len(chosen) >= int(n_planes * _HULL_FACE_SHARE):
+            break
+        if far(merged[k]):
+            chosen.append(merged[k])
+    m = 4 * n_planes
+    while len(chosen) < n_planes:
+        for u in _fibonacci_dirs(m):
+            if len(chosen) >= n_planes:
+                break
+            if far(u):
+                chosen.append(u)
+        m *= 2  # (only for large n_planes: the spacing rule left too few directions)
+        if m > 64 * n_planes:
+            chosen.extend([chosen[0]] * (n_planes - len(chosen)))  # repeats are harmless
+    N = np.array(chosen[:n_planes])
+    hv = np.asarray(hull.vertices)
+    return N, (hv @ N.T).max(axis=0)
+
+
+def polytope_vertices(N: np.ndarray, off: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Vertices (V, 3) of the bounded polytope ``{x : N x <= off}``; ``inside``: points
+    whose mean lies strictly inside it (e.g. the vertices of the hull it bounds)."""
+    from scipy.spatial import HalfspaceIntersection
+
+    c = np.asarray(inside, np.float64).mean(axis=0)
+    hs = HalfspaceIntersection(np.concatenate([N, -off[:, None]], axis=1), c)
+    return np.unique(np.round(hs.intersections, 12), axis=0)
+
+
 def _ellipsoid_points(abc: np.ndarray, n: int = 24) -> np.ndarray:
     u = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     w = np.linspace(0.0, np.pi, n)
@@ -235,6 +342,8 @@ def hand_geometry(
     *,
     prune_samples: int = 256,
     prune_margin: float = 0.01,
+    mesh: str = "hull",
+    hull_planes_per_mesh: int = HULL_PLANES,
 ) -> HandGeometry:
     """Collision primitives of a hand from its MJCF.
 
@@ -260,6 +369,8 @@ def hand_geometry(
     """
     import mujoco  # lazy
 
+    if mesh not in ("hull", "bounding"):
+        raise ValueError(f"mesh must be 'hull' or 'bounding', got {mesh!r}")
     m, source = _mjmodel(spec_or_mjmodel)
     if hand is None:
         hand = hand_from_mujoco(m, name=source, source=source)
@@ -293,6 +404,7 @@ def hand_geometry(
 
     prims: dict[str, list[tuple[int, int, np.ndarray, np.ndarray]]] = {
         "capsule": [], "box": [], "sphere": []}
+    hulls: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple]] = []
     kinds: list[str] = []
     for g in ids:
         b = int(m.geom_bodyid[g])
@@ -328,6 +440,19 @@ def hand_geometry(
                 src = "ellipsoid"
             kind, T, sz = _fit_points(v)
             label = f"{src}->{kind}"
+            if src == "mesh" and mesh == "hull":
+                try:
+                    N, off = hull_planes(v, hull_planes_per_mesh)
+                    hv = polytope_vertices(N, off, np.asarray(convex_hull_mesh(v).vertices))
+                except ValueError as e:
+                    raise HandSpecError(
+                        f"{source}: mesh geom {name(obj.mjOBJ_GEOM, g, 'geom')!r} on body "
+                        f"{name(obj.mjOBJ_BODY, b, 'body')!r}: {e}; fix the mesh or pass "
+                        "mesh='bounding'") from None
+                # self-collision keeps the bounding primitive's capsules
+                hulls.append((g, b - 1, T_bg, N, off, hv, (kind, T_bg @ T, sz)))
+                kinds.append("mesh->hull")
+                continue
         else:
             tname = {int(v): k for k, v in gt.__members__.items()}.get(t, str(t))
             raise HandSpecError(
@@ -351,6 +476,20 @@ def hand_geometry(
 
     # Self-collision capsules in body frames.
     qa, qb, qr, qbody, qgeom = [], [], [], [], []
+    for g, b, _, _, _, _, (kind, T, sz) in hulls:  # as their bounding primitive
+        if kind == "box":
+            caps = _box_to_capsules(T, sz)
+        elif kind == "capsule":
+            ax = T[:3, 2] * sz[1]
+            caps = [(T[:3, 3] - ax, T[:3, 3] + ax, float(sz[0]))]
+        else:
+            caps = [(T[:3, 3], T[:3, 3], float(sz[0]))]
+        for a_, b_, r_ in caps:
+            qa.append(a_)
+            qb.append(b_)
+            qr.append(r_)
+            qbody.append(b)
+            qgeom.append(g)
     for T, S, B, G in ((cT, cS, cB, cG),):
         for k in range(len(B)):
             ax = T[k, :3, 2] * S[k, 1]
@@ -387,7 +526,18 @@ def hand_geometry(
             if int(m.eq_objtype[e]) == int(obj.mjOBJ_BODY) and b1 >= 0 and b2 >= 0:
                 loops.append((b1, b2))
 
+    F = hull_planes_per_mesh
+    V = max([len(h[5]) for h in hulls], default=1)
+    hull_vert = np.zeros((len(hulls), V, 3))
+    for k, h in enumerate(hulls):
+        hull_vert[k] = h[5][np.minimum(np.arange(V), len(h[5]) - 1)]  # pad: repeat last
     return HandGeometry(
+        hull_T=jnp.asarray(np.array([h[2] for h in hulls]).reshape(len(hulls), 4, 4)),
+        hull_normal=jnp.asarray(np.array([h[3] for h in hulls]).reshape(len(hulls), F, 3)),
+        hull_offset=jnp.asarray(np.array([h[4] for h in hulls]).reshape(len(hulls), F)),
+        hull_vert=jnp.asarray(hull_vert),
+        hull_body=tuple(h[1] for h in hulls),
+        hull_geom=tuple(h[0] for h in hulls),
         capsule_T=jnp.asarray(cT),
         capsule_size=jnp.asarray(cS),
         box_T=jnp.asarray(bT),

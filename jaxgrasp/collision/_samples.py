@@ -1,7 +1,8 @@
 """Static surface samples on the hand's collision primitives (body frames).
 
 Samples are drawn deterministically: a dense area-proportional pool on each primitive
-(Fibonacci spheres for round parts, grids on flat faces and cylinder walls), points
+(Fibonacci spheres for round parts, grids on flat faces and cylinder walls, seeded
+area-weighted points on the triangles of a mesh's exact convex hull), points
 inside another primitive of the same body removed (they cannot touch anything first),
 then thinned by farthest-point sampling to the requested count.
 """
@@ -93,7 +94,33 @@ def primitive_pool(kind: str, size: np.ndarray, n: int) -> tuple[np.ndarray, np.
                 pts.append(p)
                 nrm.append(nn)
         return np.concatenate(pts), np.concatenate(nrm)
+    if kind == "hull":
+        return _hull_pool(size[2], n)
     raise ValueError(f"unknown primitive {kind!r}")
+
+
+def _hull_pool(vert: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """About n points on the exact convex hull of ``vert`` (area-weighted over its
+    triangles, seed 0) with the faces' outward normals."""
+    from ._geometry import convex_hull_mesh
+
+    hull = convex_hull_mesh(np.unique(np.asarray(vert, np.float64), axis=0))
+    tri = np.asarray(hull.triangles)  # (T, 3, 3)
+    area = np.asarray(hull.area_faces)
+    rng = np.random.default_rng(0)
+    face = rng.choice(len(tri), size=max(n, 4), p=area / area.sum())
+    u, v = rng.random((2, len(face)))
+    flip = u + v > 1.0
+    u, v = np.where(flip, 1.0 - u, u), np.where(flip, 1.0 - v, v)
+    t = tri[face]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    return pts, np.asarray(hull.face_normals)[face]
+
+
+def _hull_area(vert: np.ndarray) -> float:
+    from ._geometry import convex_hull_mesh
+
+    return float(convex_hull_mesh(np.unique(np.asarray(vert, np.float64), axis=0)).area)
 
 
 def farthest_point_sampling(x: np.ndarray, k: int) -> np.ndarray:
@@ -111,8 +138,9 @@ def farthest_point_sampling(x: np.ndarray, k: int) -> np.ndarray:
     return np.array(idx)
 
 
-def _primitives(geom: HandGeometry) -> list[tuple[str, int, np.ndarray, np.ndarray]]:
-    """(kind, body, T_body_prim, size) of every primitive, in capsule, box, sphere order."""
+def _primitives(geom: HandGeometry) -> list[tuple[str, int, np.ndarray, Any]]:
+    """(kind, body, T_body_prim, size) of every primitive, in capsule, box, sphere, hull
+    order; a hull's size is (normals (F, 3), offsets (F,), vertices (V, 3))."""
     out = []
     cT, cS = np.asarray(geom.capsule_T, np.float64), np.asarray(geom.capsule_size, np.float64)
     bT, bS = np.asarray(geom.box_T, np.float64), np.asarray(geom.box_size, np.float64)
@@ -126,6 +154,10 @@ def _primitives(geom: HandGeometry) -> list[tuple[str, int, np.ndarray, np.ndarr
         T = np.eye(4)
         T[:3, 3] = sC[k]
         out.append(("sphere", b, T, sR[k].reshape(1)))
+    hT, hN = np.asarray(geom.hull_T, np.float64), np.asarray(geom.hull_normal, np.float64)
+    hO, hV = np.asarray(geom.hull_offset, np.float64), np.asarray(geom.hull_vert, np.float64)
+    for k, b in enumerate(geom.hull_body):
+        out.append(("hull", b, hT[k], (hN[k], hO[k], hV[k])))
     return out
 
 
@@ -148,6 +180,8 @@ def _primitive_sdf_np(kind: str, size: np.ndarray, x: np.ndarray) -> np.ndarray:
     tests check the two agree)."""
     if kind == "sphere":
         return np.linalg.norm(x, axis=-1) - size[0]
+    if kind == "hull":
+        return (x @ size[0].T - size[1]).max(axis=-1)
     if kind == "capsule":
         z = np.clip(x[..., 2], -size[1], size[1])
         return np.linalg.norm(x - z[..., None] * np.array([0.0, 0.0, 1.0]), axis=-1) - size[0]
@@ -226,7 +260,8 @@ class CoreSamples:
     ``ball(points[i], radius[i])``, so its penetration depth into an object with signed
     distance ``sdf`` is ``max_i relu(radius[i] - sdf(points[i]))``.
 
-    Exact for capsules (points along the axis) and spheres (the centre); a box of
+    Exact for capsules (points along the axis) and spheres (the centre); a mesh hull is
+    points on its surface (about ``spacing`` apart) and its vertices, at radius 0; a box of
     half-sizes ``h`` is the rounded box of its core ``h - r`` (``r = min(h)``), i.e. exact
     on the middle of its faces, short of the box by up to ``r (sqrt 2 - 1)`` at edges,
     so points on the box's 12 edges (radius 0) are included too.
@@ -268,6 +303,18 @@ def hand_core_points(geom: HandGeometry, spacing: float = 0.006) -> CoreSamples:
             r = float(size[0])
             z = _axis(float(size[1]), spacing)
             local = np.stack([0 * z, 0 * z, z], -1)
+        elif kind == "hull":
+            # Surface points (radius 0) about `spacing` apart, plus the hull's vertices
+            # (its corners, where a flat object face touches first).
+            r = 0.0
+            area = _hull_area(size[2])
+            k = int(np.clip(np.ceil(area / spacing**2), 8, 256))
+            pool, _ = _hull_pool(size[2], 8 * k)
+            surf = pool[farthest_point_sampling(pool, k)]
+            vert = np.unique(np.asarray(size[2]), axis=0)
+            if len(vert) > k // 2:
+                vert = vert[farthest_point_sampling(vert, k // 2)]
+            local = np.concatenate([surf, vert])
         else:
             half = np.asarray(size, np.float64)
             r = float(half.min())

@@ -1,7 +1,9 @@
 """Signed distances to the hand's collision primitives, and self-penetration.
 
 `hand_sdf` is the exact signed distance to the union of the primitives: the minimum over
-primitives of each primitive's exact SDF (negative inside). A hard minimum is kept on
+primitives of each primitive's exact SDF (negative inside). Mesh hulls enter as their
+bounding polytopes (`HandGeometry.hull_normal`), whose SDF (max over planes) is exact
+inside and a lower bound outside. A hard minimum is kept on
 purpose: a smooth minimum (log-sum-exp with temperature tau) underestimates the distance
 by up to tau log N everywhere, i.e. it would report phantom penetration near every joint
 where primitives meet, while the hard minimum's gradient is the (finite) gradient of the
@@ -177,8 +179,105 @@ def hand_sdf(geom: HandGeometry, T_world_bodies: Any, points: Any) -> jax.Array:
         Rts.append(jnp.concatenate([Ts[..., :3, :3], c[..., None]], axis=-1))
         hs.append(jnp.zeros((len(g.sphere_body), 3), x.dtype))
         rs.append(g.sphere_radius.reshape(-1))
-    Rt = jnp.concatenate(Rts, axis=-3)  # (..., G, 3, 4)
-    return _union_sdf(Rt, x, jnp.concatenate(hs), jnp.concatenate(rs))
+    if not g.hull_body:
+        Rt = jnp.concatenate(Rts, axis=-3)  # (..., G, 3, 4)
+        return _union_sdf(Rt, x, jnp.concatenate(hs), jnp.concatenate(rs))
+    # Mesh hulls join the same minimum (one pick of the nearest primitive's pose in the
+    # derivative; a separate minimum over hulls cost a second one).
+    Th = jnp.einsum("...gij,gjk->...gik", _take_static(T, g.hull_body, -3), g.hull_T)
+    Rts.append(Th[..., :3, :])
+    G = sum(a.shape[-3] for a in Rts[:-1])
+    h = jnp.concatenate(hs) if hs else jnp.zeros((0, 3), x.dtype)
+    r = jnp.concatenate(rs) if rs else jnp.zeros((0,), x.dtype)
+    return _mixed_union_sdf(jnp.concatenate(Rts, axis=-3), x, h, r, g.hull_normal,
+                            g.hull_offset)
+
+
+def _hull_distances(Rt: jax.Array, x: jax.Array, N: jax.Array, off: jax.Array):
+    """Polytope SDF (max over planes) of every hull at every point, and the plane that
+    attains it: ((..., P, H), (..., P, H) int32).
+
+    The planes are moved to the world ((..., F, 3) normals and offsets, small), then
+    evaluated one plane at a time on (..., P) arrays with a running maximum, which XLA
+    fuses into one pass over the points. Measured on the Shadow hand's energy +
+    gradient at batch 1024 (6 hulls): 661 ms, against 613 ms with its meshes as
+    bounding boxes and 864 ms with one (..., P, F) contraction per hull and the hulls'
+    own minimum and derivative pick beside the boxes'.
+    """
+    vals, args = [], []
+    xs = [x[..., i] for i in range(3)]  # (..., P) each
+    for h in range(N.shape[0]):
+        R, t = Rt[..., h, :, :3], Rt[..., h, :, 3]  # (..., 3, 3), (..., 3)
+        n_w = jnp.einsum("...ij,fj->...fi", R, N[h])  # (..., F, 3)
+        o_w = off[h] + jnp.einsum("...fi,...i->...f", n_w, t)  # (..., F)
+        best = arg = None
+        for f in range(N.shape[1]):
+            s_f = (xs[0] * n_w[..., None, f, 0] + xs[1] * n_w[..., None, f, 1]
+                   + xs[2] * n_w[..., None, f, 2] - o_w[..., None, f])
+            if best is None:
+                best, arg = s_f, jnp.zeros(s_f.shape, jnp.int32)
+            else:
+                arg = jnp.where(s_f > best, jnp.int32(f), arg)
+                best = jnp.maximum(best, s_f)
+        vals.append(best)
+        args.append(arg)
+    return jnp.stack(vals, axis=-1), jnp.stack(args, axis=-1)
+
+
+@jax.custom_jvp
+def _mixed_union_sdf(Rt: jax.Array, x: jax.Array, h: jax.Array, r: jax.Array, N: jax.Array,
+                     off: jax.Array) -> jax.Array:
+    """min over G rounded boxes and H hull polytopes at points x (..., P, 3).
+
+    Rt (..., G + H, 3, 4): the boxes' poses, then the hulls'; h (G, 3), r (G,) the
+    boxes' sizes; N (H, F, 3), off (H, F) the polytopes ``N_f . R^T (x - t) <= off_f``.
+    A polytope's SDF (max over its planes) is exact inside, a lower bound outside.
+    Derivative: that of the nearest primitive alone, for a hull its attaining plane
+    (custom JVP, as `_union_sdf`).
+    """
+    G = h.shape[0]
+    d_b = _union_distances(Rt[..., :G, :, :], x, h, r)
+    d_h, _ = _hull_distances(Rt[..., G:, :, :], x, N, off)
+    return jnp.minimum(jnp.min(d_b, axis=-1, initial=jnp.inf), jnp.min(d_h, axis=-1))
+
+
+@_mixed_union_sdf.defjvp
+def _mixed_union_sdf_jvp(primals, tangents):
+    Rt, x, h, r, N, off = primals
+    dRt, dx, dh, dr, dN, doff = tangents
+    G, H, F = h.shape[0], N.shape[0], N.shape[1]
+    d_b = _union_distances(Rt[..., :G, :, :], x, h, r)
+    d_h, arg = _hull_distances(Rt[..., G:, :, :], x, N, off)
+    d = jnp.concatenate([d_b, d_h], axis=-1)  # (..., P, G + H)
+    d_min = jnp.min(d, axis=-1)
+    sel = jnp.argmin(d, axis=-1)
+    M = jax.nn.one_hot(sel, G + H, dtype=d.dtype)  # (..., P, G + H)
+
+    def pick(a):  # (..., G + H, k) -> (..., P, k)
+        return jnp.einsum("...pg,...gk->...pk", M, a)
+
+    lead = Rt.shape[:-3]
+    Rt_s = pick(Rt.reshape(*lead, G + H, 12)).reshape(*M.shape[:-1], 3, 4)
+    dRt_s = pick(dRt.reshape(*lead, G + H, 12)).reshape(*M.shape[:-1], 3, 4)
+    R_s, t_s = Rt_s[..., :3], Rt_s[..., 3]
+    dR_s, dt_s = dRt_s[..., :3], dRt_s[..., 3]
+    rel = x - t_s
+    xl = _rt_apply(R_s, rel)  # R^T (x - t)
+    dxl = _rt_apply(dR_s, rel) + _rt_apply(R_s, dx - dt_s)
+    # Box branch (sizes of hull rows are zero: their values are discarded below).
+    Mb = M[..., :G]
+    h_s, r_s = jnp.einsum("...pg,gk->...pk", Mb, h), jnp.einsum("...pg,g->...p", Mb, r)
+    dh_s, dr_s = jnp.einsum("...pg,gk->...pk", Mb, dh), jnp.einsum("...pg,g->...p", Mb, dr)
+    _, tan_b = jax.jvp(_rounded_box_local, (xl, h_s, r_s), (dxl, dh_s, dr_s))
+    # Hull branch: the attaining plane of the selected hull (index 0 where a box won).
+    is_hull = sel >= G
+    hsel = jnp.clip(sel - G, 0, H - 1)
+    flat = hsel * F + jnp.take_along_axis(arg, hsel[..., None], axis=-1)[..., 0]
+    n_l = jnp.take(N.reshape(H * F, 3), flat, axis=0)  # (..., P, 3) hull-frame normal
+    dn_l = jnp.take(dN.reshape(H * F, 3), flat, axis=0)
+    doff_l = jnp.take(doff.reshape(H * F), flat, axis=0)
+    tan_h = jnp.sum(n_l * dxl, -1) + jnp.sum(dn_l * xl, -1) - doff_l
+    return d_min, jnp.where(is_hull, tan_h, tan_b)
 
 
 def _rounded_box_local(xl: jax.Array, h: jax.Array, r: jax.Array) -> jax.Array:
