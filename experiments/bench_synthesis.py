@@ -57,6 +57,7 @@ import numpy as np  # noqa: E402
 HANDS = {
     "allegro": "menagerie:wonik_allegro/right_hand",
     "shadow": "menagerie:shadow_hand/right_hand",
+    "leap": "menagerie:leap_hand/right_hand",
 }
 DEFAULT_OBJECTS = ["ycb_005_tomato_soup_can", "ycb_006_mustard_bottle"]
 TARGET_PER_MIN = 1000
@@ -114,14 +115,15 @@ def _load() -> list[float]:
 # ---------------------------------------------------------------------------------------
 
 
-def bench_energy_grad(hand: str, obj_spec: str, batches: list[int], repeats: int) -> list[dict]:
+def bench_energy_grad(hand: str, obj_spec: str, batches: list[int], repeats: int,
+                      hand_mesh: str = "bounding") -> list[dict]:
     import jax
     import jax.numpy as jnp
 
     from jaxgrasp import geometry, lie, synthesis
     from jaxgrasp.energy import energy_terms, total_energy
 
-    config = synthesis.SynthesisConfig()
+    config = synthesis.SynthesisConfig(hand_mesh=hand_mesh)
     obj = geometry.load_object(obj_spec)
     problem, info = synthesis.build_problem(_hand_spec(hand), obj, config)
     weights = config.weights
@@ -147,7 +149,7 @@ def bench_energy_grad(hand: str, obj_spec: str, batches: list[int], repeats: int
             jax.block_until_ready(compiled(*args))
             times.append(time.perf_counter() - t0)
         med = float(np.median(times))
-        rows.append({"hand": hand, "object": os.path.basename(obj_spec), "batch": B,
+        rows.append({"hand": hand, "hand_mesh": hand_mesh, "object": os.path.basename(obj_spec), "batch": B,
                      "compile_s": t_compile, "call_s_median": med, "call_s_all": times,
                      "candidates_per_s": B / med, "load_avg": _load()})
         print(f"  energy+grad B={B}: compile {t_compile:.1f} s, call {med * 1e3:.0f} ms "
@@ -197,12 +199,13 @@ def pca_first_ratio(qpos: np.ndarray) -> float:
 
 
 def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size: int | None,
-                     bins: int, validate: bool, workers: int, squeeze: str = "servo") -> dict:
+                     bins: int, validate: bool, workers: int, squeeze: str = "servo",
+                     hand_mesh: str = "bounding") -> dict:
     import jax
 
     from jaxgrasp import geometry, io, synthesis
 
-    overrides = {"num": num, "steps": steps}
+    overrides = {"num": num, "steps": steps, "hand_mesh": hand_mesh}
     if batch_size:
         overrides["batch_size"] = batch_size
     config = synthesis.SynthesisConfig(**overrides)
@@ -250,7 +253,7 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
     q_ok = res["grasp_qpos"][ok]
     row = {
         "hand": hand, "hand_spec": spec, "object": os.path.basename(obj_spec),
-        "num": num, "steps": steps, "polish_steps": config.polish_steps, "batch_size": B, "n_joints": hand_model.n_joints,
+        "hand_mesh": hand_mesh, "num": num, "steps": steps, "polish_steps": config.polish_steps, "batch_size": B, "n_joints": hand_model.n_joints,
         "n_contacts": int(problem.contact_slots.shape[0]),
         "fc_exact": int(res["fc_exact"].sum()),
         "pen_lt_1mm": int((res["max_penetration"] < config.max_penetration).sum()),
@@ -314,6 +317,11 @@ def _fmt(x, spec=".0f"):
     return format(x, spec)
 
 
+def _hand_label(r: dict) -> str:
+    mesh = r.get("hand_mesh", "bounding")
+    return r["hand"] if mesh == "bounding" else f"{r['hand']}/{mesh}"
+
+
 def table(thr: list[dict], e2e: list[dict]) -> str:
     lines = []
     if thr:
@@ -321,7 +329,7 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
                   f"{'hand':<9}{'object':<28}{'batch':>6}{'compile s':>11}{'call ms':>9}{'cand/s':>10}",
                   "-" * 73]
         for r in thr:
-            lines.append(f"{r['hand']:<9}{r['object'][:27]:<28}{r['batch']:>6}"
+            lines.append(f"{_hand_label(r):<9}{r['object'][:27]:<28}{r['batch']:>6}"
                          f"{r['compile_s']:>11.1f}{1e3 * r['call_s_median']:>9.0f}"
                          f"{r['candidates_per_s']:>10,.0f}")
         lines.append("")
@@ -329,14 +337,14 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
         lines += [
             "(b) end to end: ok = exact FC & penetration < 1 mm & contact distance < 2 mm; "
             "valid = holds in MuJoCo",
-            f"{'hand':<9}{'object':<26}{'N':>5}{'steps':>8}{'FC':>5}{'ok':>5}{'valid':>6}"
+            f"{'hand':<13}{'object':<26}{'N':>5}{'steps':>8}{'FC':>5}{'ok':>5}{'valid':>6}"
             f"{'wall s':>8}{'1-time s':>9}{'ok/min':>8}{'ok/min*':>8}{'valid/min*':>11}"
             f"{'H bits':>7}{'PCA1':>6}{'held raw':>9}{'<1mm':>6}{'held|ok':>8}{'plan raw':>9}{'plan|ok':>8}",
-            "-" * 159,
+            "-" * 163,
         ]
         for r in e2e:
             lines.append(
-                f"{r['hand']:<9}{r['object'].replace('.obj', '')[:25]:<26}{r['num']:>5}{str(r['steps']) + '+' + str(r.get('polish_steps', 0)):>8}"
+                f"{_hand_label(r):<13}{r['object'].replace('.obj', '')[:25]:<26}{r['num']:>5}{str(r['steps']) + '+' + str(r.get('polish_steps', 0)):>8}"
                 f"{r['fc_exact']:>5}{r['status_ok']:>5}{_fmt(r['valid'], 'd'):>6}"
                 f"{r['wall_s']:>8.0f}{r['build_s'] + r['compile_est_s']:>9.0f}"
                 f"{r['ok_per_min']:>8.1f}{r['ok_per_min_steady']:>8.1f}"
@@ -348,11 +356,13 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
                 f"{_fmt(r.get('raw_success_rate_plan'), '.0%'):>9}"
                 f"{_fmt(r.get('success_rate_status_ok_plan'), '.0%'):>8}")
         lines += [
-            "-" * 159,
+            "-" * 163,
             "held raw: share of all candidates (before any filtering) that hold in MuJoCo "
             "(issue 5's success rate); <1mm: held and MuJoCo's penetration at the grasp "
             "< 1 mm; held|ok: share of the ok ones. plan raw / plan|ok (--squeeze both): the same "
             "with the planned squeeze (J^T f / kp) instead of the servo-aware one, same run.",
+            "hand/hull (--hand-mesh): mesh links optimized as a polytope around their convex "
+            "hull instead of their bounding box/capsule/sphere (the default).",
             "* steady state: without the one-time costs (problem build + first-block compile);",
             "  valid/min includes the validation time. H: mean joint-angle entropy over the ok",
             f"  grasps ({e2e[0]['joint_entropy_max_bits']:.2f} bits max); PCA1: explained-variance "
@@ -386,6 +396,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--squeeze", choices=["servo", "plan", "both"], default="servo",
                    help="squeeze targets as `jaxgrasp synthesize --squeeze`; 'both' also "
                         "validates the planned squeeze in the same run (held raw, plan)")
+    p.add_argument("--hand-mesh", nargs="+", choices=["hull", "bounding"], default=["bounding"],
+                   help="how mesh links are optimized (SynthesisConfig.hand_mesh); several: "
+                        "A/B in the same run, interleaved per hand and object")
     p.add_argument("--skip-end-to-end", action="store_true")
     p.add_argument("--out", default=os.path.join(HERE, "results", "bench_synthesis.json"))
     args = p.parse_args(argv)
@@ -404,18 +417,22 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     if args.batches:
         print(f"(a) energy+gradient: {args.throughput_hand} on {args.throughput_object}", flush=True)
-        thr = bench_energy_grad(args.throughput_hand, _object_path(args.throughput_object),
-                                args.batches, args.repeats)
+        thr = []
+        for mesh in args.hand_mesh:
+            thr += bench_energy_grad(args.throughput_hand, _object_path(args.throughput_object),
+                                     args.batches, args.repeats, mesh)
     if not args.skip_end_to_end:
         for hand in args.hands:
             for name in objects:
-                print(f"(b) {hand} x {name}: {args.num} candidates x {args.steps} steps", flush=True)
-                r = bench_end_to_end(hand, _object_path(name), args.num, args.steps,
-                                     args.batch_size, args.entropy_bins, not args.no_validate,
-                                     args.workers, args.squeeze)
-                print(f"  ok {r['status_ok']}/{r['num']}, valid {r['valid']}, wall {r['wall_s']:.0f} s",
-                      flush=True)
-                e2e.append(r)
+                for mesh in args.hand_mesh:
+                    print(f"(b) {hand} ({mesh} mesh links) x {name}: {args.num} candidates x "
+                          f"{args.steps} steps", flush=True)
+                    r = bench_end_to_end(hand, _object_path(name), args.num, args.steps,
+                                         args.batch_size, args.entropy_bins, not args.no_validate,
+                                         args.workers, args.squeeze, mesh)
+                    print(f"  ok {r['status_ok']}/{r['num']}, valid {r['valid']}, "
+                          f"held raw {r.get('raw_success_rate')}, wall {r['wall_s']:.0f} s", flush=True)
+                    e2e.append(r)
     meta["total_s"] = time.perf_counter() - t0
     meta["load_avg_end"] = _load()
     text = table(thr, e2e)

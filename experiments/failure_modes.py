@@ -13,7 +13,8 @@ MuJoCo (`jaxgrasp.validate`'s own scene and plan, noslip 2) and reports per hand
 * for the links that carry the synthesized contacts, the hand-object gap MuJoCo measures
   (``mj_geomDistance`` on the scene's real collision geoms) (a) kinematically at
   ``grasp_qpos`` -- what synthesis claims is < 2 mm -- split by the link's MuJoCo geom
-  type (meshes are optimized as their bounding primitive, `jaxgrasp.collision`), and (b)
+  type (mesh links are optimized as their bounding primitive by default, or with
+  ``hand_mesh="hull"`` as a polytope around their hull, `jaxgrasp.collision`), and (b)
   after the protocol's approach with the object moved out of reach, i.e. where the
   position servos really stop (lag and friction dead band);
 * the largest joint tracking error at the end of that free approach;

@@ -51,6 +51,10 @@ def _add_synthesize(sub: Any) -> None:
                    help="object shape a mesh is optimized against and validated with: its "
                         "convex hull (how MuJoCo collides a mesh), a CoACD decomposition "
                         "(needs pip install coacd), or the raw mesh (validated as its hull)")
+    p.add_argument("--hand-mesh", choices=["bounding", "hull"], default=d.hand_mesh,
+                   help="how the hand's mesh links are optimized: their bounding box/"
+                        "capsule/sphere, or a 32-plane polytope around their convex hull "
+                        "(closer to what MuJoCo collides; better on Shadow, worse on LEAP)")
     p.add_argument("--out", default="grasps.npz", help="output .npz (JSON sidecar beside it)")
     p.add_argument("--validate", choices=["auto", "mujoco", "mjx", "none"], default="auto",
                    help="physics validation backend (auto: MJX on an accelerator, MuJoCo C on CPU)")
@@ -84,6 +88,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
                               mu=args.mu).items() if v is not None
     }
     overrides["object_collision"] = None if args.collision == "mesh" else args.collision
+    overrides["hand_mesh"] = args.hand_mesh
     config = SynthesisConfig(**overrides)
     t0 = time.time()
     obj = geometry.load_object(args.object, scale=args.scale)

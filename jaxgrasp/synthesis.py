@@ -125,10 +125,12 @@ class SynthesisConfig:
     # MuJoCo collides a mesh geom; the validation default) or "coacd" (convex
     # decomposition, needs the coacd package); None: the raw mesh.
     object_collision: str | None = "hull"
-    # Mesh links of the hand likewise: "hull" (their convex hull, as MuJoCo collides
-    # them) or "bounding" (the smallest bounding box/capsule/sphere; see
-    # `jaxgrasp.collision.hand_geometry`).
-    hand_mesh: str = "hull"
+    # Mesh links of the hand: "bounding" (the smallest bounding box/capsule/sphere) or
+    # "hull" (a polytope around their convex hull, as MuJoCo collides them; see
+    # `jaxgrasp.collision.hand_geometry`). Measured, 128 candidates per row, servo
+    # squeeze: hull held Shadow grasps 71% / 42% (soup can / mustard) against 67% / 34%,
+    # but LEAP's 48% / 22% against 72% / 47% (64 per row): not a default yet.
+    hand_mesh: str = "bounding"
     n_object_points: int = 384  # object-into-hand samples (192 let more pre-grasps penetrate)
     table_height: float | None = None
     weights: EnergyWeights = field(default_factory=EnergyWeights)

@@ -47,14 +47,14 @@ def _needs(spec):
 
 
 @functools.cache
-def _loaded(spec):
+def _loaded(spec, mesh="bounding"):
     hand = load_hand(spec)
-    return hand, hand_geometry(spec, hand)
+    return hand, hand_geometry(spec, hand, mesh=mesh)
 
 
 @functools.cache
-def _cands(spec):
-    hand, geom = _loaded(spec)
+def _cands(spec, mesh="bounding"):
+    hand, geom = _loaded(spec, mesh)
     return contact_candidates(geom, hand, n_per_link=8, include_palm=True, pool=200)
 
 
@@ -166,7 +166,7 @@ def test_mesh_hulls_bound_the_mesh_and_match_mujoco(spec, rng):
     from jaxgrasp.collision._samples import _hull_pool
 
     _needs(spec)
-    hand, geom = _loaded(spec)
+    hand, geom = _loaded(spec, "hull")
     assert geom.hull_body and all(k != "mesh->box" for k in geom.geom_kinds)
     m0 = mujoco.MjModel.from_xml_path(resolve_hand_spec(spec))
     N, off = np.asarray(geom.hull_normal), np.asarray(geom.hull_offset)
@@ -229,17 +229,17 @@ def test_mesh_hulls_bound_the_mesh_and_match_mujoco(spec, rng):
     assert n_in > 20 and n_out > 40
 
 
-def test_hull_sdf_derivative_is_the_attaining_planes(rng):
+@pytest.mark.parametrize("spec", [MENAGERIE[1], MENAGERIE[2]])
+def test_hull_sdf_derivative_is_the_attaining_planes(spec, rng):
     """The custom JVP of the boxes-and-hulls minimum equals autodiff of the plain minimum
     over primitives and maximum over planes, forward and reverse, in the joints and the
-    points (Shadow: 26 boxes and capsules, 6 mesh hulls)."""
+    points (Shadow: 26 boxes and capsules, 6 mesh hulls; LEAP: tips of a mesh and boxes)."""
     from jaxgrasp.collision import _sdf
 
-    spec = MENAGERIE[1]
     _needs(spec)
-    hand, geom = _loaded(spec)
+    hand, geom = _loaded(spec, "hull")
     q = jnp.asarray(_q_random(hand, rng, 1)[0])
-    T0 = np.asarray(_fk(spec)(q))
+    T0 = np.asarray(_fk(spec)(q))  # (FK does not depend on the geometry)
     tips = np.stack([T0[b, :3, 3] for b in geom.hull_body[1:]])
     pts = jnp.asarray(np.repeat(tips, 20, 0) + rng.normal(size=(20 * len(tips), 3)) * 0.012)
 
@@ -278,12 +278,14 @@ def test_hull_sdf_derivative_is_the_attaining_planes(rng):
     assert np.isfinite(np.asarray(g32)).all()
 
 
-def test_mesh_bounding_option_keeps_the_old_primitives():
+def test_mesh_option_bounding_by_default_or_hull():
     spec = MENAGERIE[1]
     _needs(spec)
-    hand, _ = _loaded(spec)
-    g = hand_geometry(spec, hand, mesh="bounding")
-    assert not g.hull_body and any(k.startswith("mesh->") for k in g.geom_kinds)
+    hand, g = _loaded(spec)
+    assert not g.hull_body and any(k.startswith("mesh->b") for k in g.geom_kinds)
+    gh = _loaded(spec, "hull")[1]
+    assert len(gh.hull_body) == sum(k.startswith("mesh->") for k in g.geom_kinds)
+    assert gh.n_primitives == g.n_primitives and gh.self_pairs == g.self_pairs
     with pytest.raises(ValueError, match="mesh must be"):
         hand_geometry(spec, hand, mesh="convex")
 
@@ -499,11 +501,12 @@ def _isolated_body_sdf(geom, body, x):
     return np.asarray(hand_sdf(geom, T, x))
 
 
-@pytest.mark.parametrize("spec", HANDS)
-def test_contact_candidates(spec):
+@pytest.mark.parametrize("spec,mesh", [(h, "bounding") for h in HANDS]
+                         + [(MENAGERIE[1], "hull"), (MENAGERIE[2], "hull")])
+def test_contact_candidates(spec, mesh):
     _needs(spec)
-    hand, geom = _loaded(spec)
-    c = _cands(spec)
+    hand, geom = _loaded(spec, mesh)
+    c = _cands(spec, mesh)
     P, N = np.asarray(c.points), np.asarray(c.normals)
     np.testing.assert_allclose(np.linalg.norm(N, axis=1), 1.0, atol=1e-12, err_msg="unit normals")
     for b in set(c.body):
@@ -592,10 +595,10 @@ def test_hand_core_points_measure_penetration():
         hand_core_points(geom, 0.0)
 
 
-@pytest.mark.parametrize("spec", ["allegro", MENAGERIE[1]])
-def test_hand_surface_points(spec):
+@pytest.mark.parametrize("spec,mesh", [("allegro", "bounding"), (MENAGERIE[1], "hull")])
+def test_hand_surface_points(spec, mesh):
     _needs(spec)
-    hand, geom = _loaded(spec)
+    hand, geom = _loaded(spec, mesh)
     s = hand_surface_points(geom, 8)
     assert len(s) > 8 * 10
     P = np.asarray(s.points)

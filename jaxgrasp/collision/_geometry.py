@@ -12,7 +12,7 @@ Approximations (MuJoCo type -> jaxgrasp primitive):
         the cylinder's end faces on the axis and lose the rims (at most r(1 - 1/sqrt 2)
         inside the rim edge); h < r (a disc) -> box (r, r, h), whose corners stick out
         by r(sqrt 2 - 1) in the disc plane. Both keep the length and the radius.
-    mesh (default ``mesh="hull"``): MuJoCo collides a mesh geom as the convex hull of
+    mesh with ``mesh="hull"``: MuJoCo collides a mesh geom as the convex hull of
         its vertices. jaxgrasp bounds that hull by a polytope of `HULL_PLANES` support
         planes: the hull's largest faces (coplanar triangles merged), then evenly spread
         directions, each plane moved out to touch the hull. Signed distances (max over
@@ -23,8 +23,12 @@ Approximations (MuJoCo type -> jaxgrasp primitive):
         against 1.0-1.5 mm (2.4-3.9 mm p95) inside the bounding box used before.
         (Candidates on the exact hull with the polytope for penetration put the two in
         conflict: measured on Shadow, 36% of the grasps left the dense object samples
-        more than 1 mm inside the polytope.)
-    ellipsoid, and mesh with ``mesh="bounding"``: the smallest-volume *bounding*
+        more than 1 mm inside the polytope.) Not the default: in physics it held more
+        synthesized Shadow grasps (71% / 42% on the soup can / mustard bottle against
+        67% / 34%) but fewer LEAP grasps (48% / 22% against 72% / 47%), with LEAP's
+        contacts more often left > 2 mm off the object (experiments/bench_synthesis.py
+        --hand-mesh hull bounding).
+    ellipsoid, and mesh (default, ``mesh="bounding"``): the smallest-volume *bounding*
         primitive of its points among {oriented box, capsule along the longest axis,
         sphere}. Mesh vertices are stored by MuJoCo in the geom frame, which the
         compiler places at the mesh's inertia frame (principal axes), so the box is the
@@ -342,7 +346,7 @@ def hand_geometry(
     *,
     prune_samples: int = 256,
     prune_margin: float = 0.01,
-    mesh: str = "hull",
+    mesh: str = "bounding",
     hull_planes_per_mesh: int = HULL_PLANES,
 ) -> HandGeometry:
     """Collision primitives of a hand from its MJCF.
@@ -474,43 +478,34 @@ def hand_geometry(
     bT, bS, bB, bG = stack("box", 3)
     sT, sS, sB, sG = stack("sphere", 1)
 
-    # Self-collision capsules in body frames.
+    # Self-collision capsules in body frames: every primitive, a hull as its bounding
+    # primitive, in the same order as with mesh="bounding" (the same pairs).
+    selfp = {k: list(v) for k, v in prims.items()}
+    for g, b, _, _, _, _, (kind, T, sz) in hulls:
+        selfp[kind].append((g, b, T, sz))
+    for k in selfp:
+        selfp[k].sort(key=lambda r: r[0])  # geom order
     qa, qb, qr, qbody, qgeom = [], [], [], [], []
-    for g, b, _, _, _, _, (kind, T, sz) in hulls:  # as their bounding primitive
-        if kind == "box":
-            caps = _box_to_capsules(T, sz)
-        elif kind == "capsule":
-            ax = T[:3, 2] * sz[1]
-            caps = [(T[:3, 3] - ax, T[:3, 3] + ax, float(sz[0]))]
-        else:
-            caps = [(T[:3, 3], T[:3, 3], float(sz[0]))]
-        for a_, b_, r_ in caps:
+    for g, b, T, sz in selfp["capsule"]:
+        ax = T[:3, 2] * sz[1]
+        qa.append(T[:3, 3] - ax)
+        qb.append(T[:3, 3] + ax)
+        qr.append(sz[0])
+        qbody.append(b)
+        qgeom.append(g)
+    for g, b, T, sz in selfp["box"]:
+        for a_, b_, r_ in _box_to_capsules(T, sz):
             qa.append(a_)
             qb.append(b_)
             qr.append(r_)
             qbody.append(b)
             qgeom.append(g)
-    for T, S, B, G in ((cT, cS, cB, cG),):
-        for k in range(len(B)):
-            ax = T[k, :3, 2] * S[k, 1]
-            qa.append(T[k, :3, 3] - ax)
-            qb.append(T[k, :3, 3] + ax)
-            qr.append(S[k, 0])
-            qbody.append(B[k])
-            qgeom.append(G[k])
-    for k in range(len(bB)):
-        for a_, b_, r_ in _box_to_capsules(bT[k], bS[k]):
-            qa.append(a_)
-            qb.append(b_)
-            qr.append(r_)
-            qbody.append(bB[k])
-            qgeom.append(bG[k])
-    for k in range(len(sB)):
-        qa.append(sT[k, :3, 3])
-        qb.append(sT[k, :3, 3])
-        qr.append(sS[k, 0])
-        qbody.append(sB[k])
-        qgeom.append(sG[k])
+    for g, b, T, sz in selfp["sphere"]:
+        qa.append(T[:3, 3])
+        qb.append(T[:3, 3])
+        qr.append(sz[0])
+        qbody.append(b)
+        qgeom.append(g)
     qa_, qb_ = np.array(qa).reshape(-1, 3), np.array(qb).reshape(-1, 3)
     qr_ = np.array(qr, dtype=np.float64)
 

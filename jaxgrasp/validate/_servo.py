@@ -5,8 +5,9 @@ Synthesis plans the grasp kinematically: at ``grasp_qpos`` the contact links tou
 object. Position servos do not get there. Over the protocol's approach (pre-grasp ->
 grasp in 0.4 s) they lag the moving target, and joint friction (Shadow: ``frictionloss``
 0.01 Nm against gains of 0.5-1 Nm/rad, a dead band of ~1 degree per joint) stops them
-short; a mesh link is also optimized as its bounding primitive, a few millimetres
-larger than the mesh MuJoCo collides. Measured with ``experiments/failure_modes.py``
+short; a mesh link is also optimized as its bounding primitive (by default), a few
+millimetres larger than the mesh MuJoCo collides. Measured with
+``experiments/failure_modes.py``
 (128 candidates per hand/object), the contact links stop 2.5 mm (Menagerie Allegro) and
 4 mm (Shadow, p90 8 mm) short of the object after the approach. They then reach it
 during the squeeze, one after the other, and the free 0.1 kg object is pushed away by
