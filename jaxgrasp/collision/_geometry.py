@@ -448,7 +448,7 @@ def hand_geometry(
                 try:
                     N, off = hull_planes(v, hull_planes_per_mesh)
                     hv = polytope_vertices(N, off, np.asarray(convex_hull_mesh(v).vertices))
-                except ValueError as e:
+                except (ValueError, RuntimeError) as e:  # (Qhull errors are RuntimeErrors)
                     raise HandSpecError(
                         f"{source}: mesh geom {name(obj.mjOBJ_GEOM, g, 'geom')!r} on body "
                         f"{name(obj.mjOBJ_BODY, b, 'body')!r}: {e}; fix the mesh or pass "
