@@ -111,6 +111,29 @@ def test_primitive_sdf_closed_forms(kind, size, rng):
         np.testing.assert_allclose(d, np.linalg.norm(x, axis=1) - 0.02, atol=SDF_TOL)
 
 
+def _assert_custom_jvp_matches(f, q, pts, name, plain):
+    """f(q, pts) and its derivatives (jacrev, jacfwd in q; gradient in the points) with
+    the custom-JVP function `_sdf.<name>` equal those with `plain` (autodiff) in its
+    place; returns the custom ones."""
+    from jaxgrasp.collision import _sdf
+
+    def all_of():
+        return (f(q, pts), jax.jacrev(f)(q, pts), jax.jacfwd(f)(q, pts),
+                jax.grad(lambda p: f(q, p).sum())(pts))
+
+    got = all_of()
+    orig = getattr(_sdf, name)
+    try:
+        setattr(_sdf, name, plain)
+        want = all_of()
+    finally:
+        setattr(_sdf, name, orig)
+    assert np.abs(np.asarray(got[3])).sum() > 0
+    for a, b, what in zip(got, want, ("value", "jacrev", "jacfwd", "d/dpoints")):
+        np.testing.assert_allclose(a, b, atol=1e-12, err_msg=what)
+    return got
+
+
 def _probe_model(spec):
     """The hand MJCF plus a tiny world sphere (the probe point for mj_geomDistance)."""
     s = mujoco.MjSpec.from_file(resolve_hand_spec(spec))
@@ -257,18 +280,7 @@ def test_hull_sdf_derivative_is_the_attaining_planes(spec, rng):
         d_h = jnp.max(s - _sdf._bcast(off, s.shape), axis=-1)
         return jnp.minimum(jnp.min(d_b, axis=-1), jnp.min(d_h, axis=-1))
 
-    got = (f(q, pts), jax.jacrev(f)(q, pts), jax.jacfwd(f)(q, pts),
-           jax.grad(lambda p: f(q, p).sum())(pts))
-    orig = _sdf._mixed_union_sdf
-    try:
-        _sdf._mixed_union_sdf = plain
-        want = (f(q, pts), jax.jacrev(f)(q, pts), jax.jacrev(f)(q, pts),
-                jax.grad(lambda p: f(q, p).sum())(pts))
-    finally:
-        _sdf._mixed_union_sdf = orig
-    assert np.abs(np.asarray(got[3])).sum() > 0
-    for a, b, what in zip(got, want, ("value", "jacrev", "jacfwd", "d/dpoints")):
-        np.testing.assert_allclose(a, b, atol=1e-12, err_msg=what)
+    got = _assert_custom_jvp_matches(f, q, pts, "_mixed_union_sdf", plain)
     # float32: the same values to float32 rounding, finite gradients
     f32 = jax.jit(lambda q, p: hand_sdf(geom, forward_kinematics(hand, q), p))
     d32 = f32(jnp.asarray(q, jnp.float32), jnp.asarray(pts, jnp.float32))
@@ -356,17 +368,7 @@ def test_hand_sdf_derivative_is_the_nearest_primitives(spec, rng):
         d = _sdf._rounded_box_local(xl, _sdf._bcast(h, xl.shape), _sdf._bcast(r, xl.shape[:-1]))
         return jnp.min(d, axis=-1)
 
-    got = (f(q, pts), jax.jacrev(f)(q, pts), jax.jacfwd(f)(q, pts),
-           jax.grad(lambda p: f(q, p).sum())(pts))
-    orig = _sdf._union_sdf
-    try:
-        _sdf._union_sdf = plain
-        want = (f(q, pts), jax.jacrev(f)(q, pts), jax.jacrev(f)(q, pts),
-                jax.grad(lambda p: f(q, p).sum())(pts))
-    finally:
-        _sdf._union_sdf = orig
-    for a, b, what in zip(got, want, ("value", "jacrev", "jacfwd", "d/dpoints")):
-        np.testing.assert_allclose(a, b, atol=1e-12, err_msg=what)
+    _assert_custom_jvp_matches(f, q, pts, "_union_sdf", plain)
 
 
 def test_gradients_finite_at_singular_points():

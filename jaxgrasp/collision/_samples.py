@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._geometry import HandGeometry
+from ._geometry import HandGeometry, _fibonacci_dirs
 
 __all__ = ["SurfaceSamples", "CoreSamples", "hand_surface_points", "hand_core_points", "samples_world"]
 
@@ -40,12 +40,7 @@ class SurfaceSamples:
         return len(self.body)
 
 
-def _fibonacci(n: int) -> np.ndarray:
-    i = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * i / n
-    phi = np.pi * (1.0 + 5.0**0.5) * i
-    r = np.sqrt(np.maximum(1.0 - z * z, 0.0))
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+_fibonacci = _fibonacci_dirs  # n evenly spread unit vectors
 
 
 def _grid(n: int, a: float, b: float) -> np.ndarray:
