@@ -200,12 +200,14 @@ def pca_first_ratio(qpos: np.ndarray) -> float:
 
 def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size: int | None,
                      bins: int, validate: bool, workers: int, squeeze: str = "servo",
-                     hand_mesh: str = "bounding") -> dict:
+                     hand_mesh: str = "bounding", polish_steps: int | None = None) -> dict:
     import jax
 
     from jaxgrasp import geometry, io, synthesis
 
     overrides = {"num": num, "steps": steps, "hand_mesh": hand_mesh}
+    if polish_steps is not None:
+        overrides["polish_steps"] = polish_steps
     if batch_size:
         overrides["batch_size"] = batch_size
     config = synthesis.SynthesisConfig(**overrides)
@@ -383,7 +385,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="shared object names (without .obj), mesh paths or built-in specs")
     p.add_argument("--all-objects", action="store_true", help="every mesh in shared/objects")
     p.add_argument("--num", type=int, default=128, help="candidates per hand x object")
-    p.add_argument("--steps", type=int, default=300, help="optimizer steps")
+    p.add_argument("--steps", type=int, default=300, help="optimizer steps (search phase)")
+    p.add_argument("--polish-steps", type=int, default=None, help="polish steps (default: config)")
     p.add_argument("--batch-size", type=int, default=None, help="candidates per chunk (default: config)")
     p.add_argument("--batches", type=int, nargs="*", default=[1024, 4096],
                    help="batch sizes of the energy+gradient throughput (none: skip)")
@@ -429,7 +432,7 @@ def main(argv: list[str] | None = None) -> int:
                           f"{args.steps} steps", flush=True)
                     r = bench_end_to_end(hand, _object_path(name), args.num, args.steps,
                                          args.batch_size, args.entropy_bins, not args.no_validate,
-                                         args.workers, args.squeeze, mesh)
+                                         args.workers, args.squeeze, mesh, args.polish_steps)
                     print(f"  ok {r['status_ok']}/{r['num']}, valid {r['valid']}, "
                           f"held raw {r.get('raw_success_rate')}, wall {r['wall_s']:.0f} s", flush=True)
                     e2e.append(r)

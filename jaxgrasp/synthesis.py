@@ -410,10 +410,17 @@ def _energy_switched(problem, config, weights, terms, t, R, w, q, idx):
     return total_energy({**terms, **new}, W)
 
 
-@partial(jax.jit, static_argnames=("config", "n_steps"))
-def _run_block(problem, state: GraspBatch, opt_state, key, step0, phase,
-               config: SynthesisConfig, n_steps: int):
-    """`n_steps` optimizer steps of a phase (`_phases`), one compiled function for all.
+@partial(jax.jit, static_argnames=("config",))
+def _run_block(problem, state: GraspBatch, opt_state, key, step0, n_active, phase,
+               config: SynthesisConfig):
+    """``n_active`` (traced, <= ``config.block``) optimizer steps of a phase (`_phases`),
+    one compiled function for all blocks.
+
+    The scan always has ``config.block`` iterations; those past ``n_active`` leave the
+    carry as it is (a `lax.cond`, so they cost nothing but the branch). A phase whose
+    length is not a multiple of the block (``--steps 60``: blocks of 25, 25, 10) thus
+    reuses the one compilation instead of compiling a scan per distinct length (about
+    20 s each on 2 cores, measured: 60 + 30 steps took longer than 150 + 50).
 
     Adam (`optax.scale_by_adam`) on (translation, rotation vector, joints), scaled per
     group by its step scale times ``lr_decay ** (step / phase steps)``; contact switching
@@ -471,8 +478,14 @@ def _run_block(problem, state: GraspBatch, opt_state, key, step0, phase,
         q = optax.projections.projection_box(params["q"], lower[None], upper[None])
         return (GraspBatch(params["t"], R, q, idx), opt_state, key), jnp.mean(E_best)
 
+    def maybe_step(carry, kk):
+        def skip(c, _):
+            return c, jnp.full((), jnp.nan, c[0].t.dtype)
+
+        return jax.lax.cond(kk < n_active, step, skip, carry, kk)
+
     (state, opt_state, key), energies = jax.lax.scan(
-        step, (state, opt_state, key), jnp.arange(n_steps)
+        maybe_step, (state, opt_state, key), jnp.arange(config.block)
     )
     return state, opt_state, key, energies
 
@@ -515,9 +528,9 @@ def optimize(
             if phase.get("nearest"):
                 state = nearest_contacts(problem, state)
             state, opt_state, key, energies = _run_block(
-                problem, state, opt_state, key, jnp.asarray(k), traced, config, n
+                problem, state, opt_state, key, jnp.asarray(k), jnp.asarray(n), traced, config
             )
-            curve.append(np.asarray(energies))
+            curve.append(np.asarray(energies)[:n])
             k += n
             done += n
             if progress is not None:

@@ -135,17 +135,27 @@ def test_run_outputs(run):
     np.testing.assert_array_equal(run["contact_body"], bodies)
 
 
-def test_polish_keeps_contacts_and_pushes_penetration_out(problem):
-    """The polish phase (no switching, penetration weighted up) leaves every contact
+def test_partial_blocks_and_polish(problem):
+    """A phase whose length is not a multiple of the block compiles once. The polish phase (no switching, penetration weighted up) leaves every contact
     assignment as the search left it (unless told to move contacts to the nearest
     candidates, `test_nearest_contacts`) and lowers the hand-into-object penetration."""
     from jaxgrasp.synthesis import optimize
 
     prob, info = problem
-    cfg = dataclasses.replace(CONFIG, polish_steps=0)
+    # 23 search steps in blocks of 10: two full blocks and a partial one of 3 steps,
+    # which must reuse the block's compilation (one new cache entry for this config, not
+    # two) and equal the same 23 steps run as one block.
+    cfg = dataclasses.replace(CONFIG, steps=23, polish_steps=0)
     st = initialize(prob, info, 6, cfg, seed=5)
+    before = _run_block._cache_size()
     searched, curve = optimize(prob, st, cfg, jax.random.key(0))
-    assert curve.shape == (cfg.steps,)
+    assert _run_block._cache_size() == before + 1
+    assert curve.shape == (cfg.steps,) and np.all(np.isfinite(curve))
+    one_block, curve1 = optimize(prob, st, dataclasses.replace(cfg, block=23), jax.random.key(0))
+    np.testing.assert_allclose(curve, curve1, rtol=1e-10)
+    np.testing.assert_array_equal(searched.contact_idx, one_block.contact_idx)
+    np.testing.assert_allclose(searched.q, one_block.q, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(searched.t, one_block.t, rtol=1e-10, atol=1e-12)
     # Polish alone: a config with no search steps runs only the polish phase.
     only = dataclasses.replace(CONFIG, steps=0, polish_steps=20,
                                polish_nearest_contacts=False)
