@@ -16,8 +16,8 @@ Choices (documented defaults; nothing is tuned per hand or per object):
 * Joint limits by projection (`optax.projections.projection_box`).
 * Two phases in one compiled block: the search (``steps``, contact switching, the main
   weights), then a polish (``polish_steps`` without switching, a fresh Adam at smaller
-  steps, penetration weighted 10x up and force closure 10x down), because the
-  force-closure weight that makes grasps hold also presses links ~2 mm into the object.
+  steps, penetration weighted 10x up, force closure kept), because the force-closure
+  weight that makes grasps hold also presses links ~2 mm into the object.
   Before each polish block every contact moves to its finger's candidate nearest the
   surface, where the link actually touches (`nearest_contacts`).
 * Contact assignment: each of the K contacts indexes one of M candidates on the finger
@@ -141,12 +141,17 @@ class SynthesisConfig:
         ("n_stages", 6), ("steps_per_stage", 2), ("n_final", 4))
     # Polish: after ``steps``, ``polish_steps`` more (no contact switching, fresh Adam at
     # ``polish_lr_scale`` x the step scales) with ``polish_weights``: penetration pushed
-    # out harder and grasp quality relaxed, once the grasp is found. Menagerie allegro
-    # + soup can, 64 candidates: held in MuJoCo 78% -> 78%, held with penetration < 1 mm
-    # 14% -> 58%, status ok 16% -> 56% (MuJoCo's median penetration 1.80 -> 0.68 mm).
+    # out harder once the grasp is found. Menagerie allegro + soup can, 64 candidates:
+    # held in MuJoCo 78% -> 78%, held with penetration < 1 mm 14% -> 58%, status ok
+    # 16% -> 56% (MuJoCo's median penetration 1.80 -> 0.68 mm). Force closure keeps the
+    # search's weight: relaxed to 100 it let grasp quality drain, and physics success
+    # follows quality (allegro + mustard: 8% held in the lowest Ferrari-Canny quartile,
+    # 91% in the highest). Held raw, polish fc 100 -> 1000, servo squeeze: allegro soup
+    # can 79.7 -> 83.2%, mustard 48.8 -> 57.0% (256 each); shadow 64.1 -> 62.5%, 44.5 ->
+    # 41.4% (128); leap 67.2 -> 67.2%, 45.3 -> 45.3% (64); pooled 60.3 -> 62.9%.
     polish_steps: int = 100
     polish_weights: EnergyWeights = field(default_factory=lambda: EnergyWeights(
-        fc=100.0, distance=3000.0, pen_hand=3000.0, pen_object=3000.0, self=3000.0))
+        fc=1000.0, distance=3000.0, pen_hand=3000.0, pen_object=3000.0, self=3000.0))
     polish_lr_scale: float = 0.3
     # Polish at the touching points: before each polish block every contact moves to the
     # candidate of its finger nearest the surface (`nearest_contacts`), so the metric is
