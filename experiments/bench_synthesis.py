@@ -201,7 +201,7 @@ def pca_first_ratio(qpos: np.ndarray) -> float:
 def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size: int | None,
                      bins: int, validate: bool, workers: int, squeeze: str = "servo",
                      hand_mesh: str = "bounding", polish_steps: int | None = None,
-                     polish_fc: float | None = None) -> dict:
+                     polish_fc: float | None = None, search_fc: float | None = None) -> dict:
     import jax
 
     from jaxgrasp import geometry, io, synthesis
@@ -214,6 +214,10 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
 
         base = synthesis.SynthesisConfig().polish_weights
         overrides["polish_weights"] = dataclasses.replace(base, fc=polish_fc)
+    if search_fc is not None:
+        import dataclasses
+
+        overrides["weights"] = dataclasses.replace(synthesis.SynthesisConfig().weights, fc=search_fc)
     if batch_size:
         overrides["batch_size"] = batch_size
     config = synthesis.SynthesisConfig(**overrides)
@@ -393,6 +397,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--num", type=int, default=128, help="candidates per hand x object")
     p.add_argument("--steps", type=int, default=300, help="optimizer steps (search phase)")
     p.add_argument("--polish-steps", type=int, default=None, help="polish steps (default: config)")
+    p.add_argument("--search-fc", type=float, nargs="+", default=[None],
+                   help="force-closure weights of the search to compare in the same run (default: config)")
     p.add_argument("--polish-fc", type=float, nargs="+", default=[None],
                    help="force-closure weights of the polish to compare in the same run (default: config)")
     p.add_argument("--batch-size", type=int, default=None, help="candidates per chunk (default: config)")
@@ -435,13 +441,15 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_end_to_end:
         for hand in args.hands:
             for name in objects:
-                for mesh, pfc in [(m, f) for m in args.hand_mesh for f in args.polish_fc]:
-                    print(f"(b) {hand} ({mesh} mesh links, polish fc {pfc}) x {name}: "
-                          f"{args.num} candidates x {args.steps} steps", flush=True)
+                for mesh, pfc, sfc in [(m, f, g) for m in args.hand_mesh for f in args.polish_fc
+                                       for g in args.search_fc]:
+                    print(f"(b) {hand} ({mesh} mesh links, fc search {sfc} / polish {pfc}) x "
+                          f"{name}: {args.num} candidates x {args.steps} steps", flush=True)
                     r = bench_end_to_end(hand, _object_path(name), args.num, args.steps,
                                          args.batch_size, args.entropy_bins, not args.no_validate,
-                                         args.workers, args.squeeze, mesh, args.polish_steps, pfc)
-                    r["polish_fc"] = pfc
+                                         args.workers, args.squeeze, mesh, args.polish_steps, pfc,
+                                         sfc)
+                    r["polish_fc"], r["search_fc"] = pfc, sfc
                     print(f"  ok {r['status_ok']}/{r['num']}, valid {r['valid']}, "
                           f"held raw {r.get('raw_success_rate')}, wall {r['wall_s']:.0f} s", flush=True)
                     e2e.append(r)
