@@ -90,6 +90,24 @@ def _hat(w: jax.Array) -> jax.Array:
     )
 
 
+def _materialize(*xs: jax.Array) -> list[jax.Array]:
+    """Force (n, B) arrays into memory before they are broadcast.
+
+    XLA's CPU backend fuses sin/cos into every consumer loop, so without this the
+    (n, 3, 4, B) exponential evaluates them 12 times per joint (3x slower end to end,
+    measured). `lax.optimization_barrier` is dropped by the CPU pipeline; a product with
+    the identity is not fused and is exact (one 1.0 * x per entry, HIGHEST precision).
+    """
+    x = jnp.concatenate(xs, axis=0)
+    eye = jnp.eye(x.shape[0], dtype=x.dtype)
+    x = jax.lax.dot(eye, x, precision=jax.lax.Precision.HIGHEST)
+    out, start = [], 0
+    for a in xs:
+        out.append(x[start: start + a.shape[0]])
+        start += a.shape[0]
+    return out
+
+
 def _take0(x: jax.Array, idx: Sequence[int]) -> jax.Array:
     """x[idx] along axis 0 for static indices, as slices (XLA's CPU gather is slow)."""
     idx = [int(i) for i in idx]
@@ -128,12 +146,7 @@ class _Chain:
     """Forward pass over the tree, one fused step per tree depth.
 
     All joints at the same depth are composed at once on (n_level, 3, 4, B) arrays, so a
-    hand costs a handful of kernels whatever its number of joints. The frames stay in
-    their levels (``self.levels``; ``self.where[j]`` = (level, position) of joint j): each
-    level's exponentials are built from that level's own sines, and body frames and
-    joint twists read their joint's level directly. Gathering all joints into joint order
-    first (one concatenation and one permutation, both copies of every frame) cost 15% of
-    `fk_and_jacobians_batch_minor` at batch 4096 (experiments/bench_kinematics.py).
+    hand costs a handful of kernels whatever its number of joints.
     """
 
     def __init__(self, hand: HandModel, q: jax.Array, T_world_root: jax.Array | None):
@@ -141,8 +154,10 @@ class _Chain:
         self.hand = hand
         self.B = B = q.shape[1]
         self.dtype = dtype = q.dtype
+        n = hand.n_joints
         theta = q - hand.joint_ref[:, None]
-        s, c1 = sin_1mcos(theta)
+        s, c1 = _materialize(*sin_1mcos(theta))
+        s, c1 = s[:, None, None, :], c1[:, None, None, :]
         slide = np.array([t == "slide" for t in hand.joint_types])
         w = jnp.where(slide[:, None], 0.0, hand.joint_twists[:, 3:])
         K = _hat(w)
@@ -152,6 +167,9 @@ class _Chain:
         P2 = -jnp.einsum("nij,nj->ni", K2, a)
         P3 = jnp.where(slide[:, None], hand.joint_twists[:, :3], 0.0)
         eye = jnp.eye(3, dtype=dtype)[None, :, :, None]
+        R = eye + K[..., None] * s + K2[..., None] * c1  # (n, 3, 3, B)
+        p = P1[..., None] * s[:, 0] + P2[..., None] * c1[:, 0] + P3[..., None] * theta[:, None, :]
+        E = jnp.concatenate([R, p[:, :, None, :]], axis=2)  # (n, 3, 4, B): exp(xi theta)
         if T_world_root is None:
             base = None
         else:
@@ -160,49 +178,36 @@ class _Chain:
             jnp.broadcast_to(jnp.eye(4, dtype=dtype)[:3, :, None], (3, 4, B))
             if base is None else base
         )
-        self.levels: list[jax.Array] = []
-        self.where: dict[int, tuple[int, int]] = {}
+        level_frames: list[jax.Array] = []
+        order: list[np.ndarray] = []
         for d, (joints, par) in enumerate(_levels(hand)):
-            sd = _take0(s, joints)[:, None, None, :]
-            cd = _take0(c1, joints)[:, None, None, :]
-            Kd, K2d = _take0(K, joints)[..., None], _take0(K2, joints)[..., None]
-            R = eye + Kd * sd + K2d * cd  # (m, 3, 3, B)
-            p = (_take0(P1, joints)[..., None] * sd[:, 0] + _take0(P2, joints)[..., None] * cd[:, 0]
-                 + _take0(P3, joints)[..., None] * _take0(theta, joints)[:, None, :])
-            E = jnp.concatenate([R, p[:, :, None, :]], axis=2)  # (m, 3, 4, B): exp(xi theta)
+            Ed = _take0(E, joints)
             if d == 0:
-                F = E if base is None else _compose(base[None], E)
+                F = Ed if base is None else _compose(base[None], Ed)
             else:
-                F = _compose(_take0(self.levels[-1], par), E)
-            self.levels.append(F)
-            for i, j in enumerate(joints):
-                self.where[int(j)] = (d, i)
+                F = _compose(_take0(level_frames[-1], par), Ed)
+            level_frames.append(F)
+            order.append(joints)
+        if n:
+            cat = jnp.concatenate(level_frames, axis=0)
+            inv = np.argsort(np.concatenate(order))
+            self.joint_frames = _take0(cat, inv)  # (n, 3, 4, B), joint order
+        else:
+            self.joint_frames = jnp.zeros((0, 3, 4, B), dtype)
 
-    def joint_frame(self, j: int) -> jax.Array:
-        """(1, 3, 4, B) frame A_j exp(xi_j theta_j) of joint j."""
-        d, i = self.where[int(j)]
-        return self.levels[d][i: i + 1]
-
-    @property
-    def joint_frames(self) -> jax.Array:
-        """(n, 3, 4, B) joint frames in joint order."""
-        n = self.hand.n_joints
-        if not n:
-            return jnp.zeros((0, 3, 4, self.B), self.dtype)
-        return jnp.concatenate([self.joint_frame(j) for j in range(n)], axis=0)
-
-    def _attach_frame(self, b: int) -> jax.Array:
-        """(1, 3, 4, B) frame of the last joint on body b's path (the root frame if none)."""
-        chain = self.hand.body_chain[b] if b >= 0 else ()
-        return self.joint_frame(chain[-1]) if chain else self.base_frame[None]
+    def _frames_ext(self) -> jax.Array:
+        """Base frame followed by the joint frames: (1 + n, 3, 4, B)."""
+        return jnp.concatenate([self.base_frame[None], self.joint_frames], axis=0)
 
     def frames_of(self, attach: Sequence[int], T0: jax.Array) -> jax.Array:
         """Frames A_b T0_b of several bodies (-1 = the root frame): (k, 3, 4, B)."""
-        T0 = T0[:, :3, :, None]
-        return jnp.concatenate(
-            [_compose(self._attach_frame(int(b)), T0[k: k + 1]) for k, b in enumerate(attach)],
-            axis=0,
+        hand = self.hand
+        idx = np.array(
+            [hand.body_chain[b][-1] + 1 if b >= 0 and hand.body_chain[b] else 0 for b in attach],
+            dtype=np.int32,
         )
+        A = _take0(self._frames_ext(), idx)
+        return _compose(A, T0[:, :3, :, None])
 
     def body_frames(self) -> jax.Array:
         return self.frames_of(range(self.hand.n_bodies), self.hand.T_root_body0)
@@ -213,20 +218,10 @@ class _Chain:
     def joint_twists_world(self) -> tuple[jax.Array, jax.Array]:
         """Current world twists (v', w') of all joints, each (n, 3, B): Ad_A xi."""
         hand = self.hand
-        n = hand.n_joints
-        if not n:
-            z = jnp.zeros((0, 3, self.B), self.dtype)
-            return z, z
-        vs, ws = [], []
-        for d, (joints, _) in enumerate(_levels(hand)):
-            F = self.levels[d]
-            xi = _take0(hand.joint_twists, joints)[:, :, None]  # (m, 6, 1)
-            w = _rot(F, xi[:, 3:])
-            vs.append(_rot(F, xi[:, :3]) + _cross(F[:, :, 3, :], w))
-            ws.append(w)
-        order = [self.where[j] for j in range(n)]
-        v = jnp.concatenate([vs[d][i: i + 1] for d, i in order], axis=0)
-        w = jnp.concatenate([ws[d][i: i + 1] for d, i in order], axis=0)
+        F = self.joint_frames
+        xi = hand.joint_twists[:, :, None]  # (n, 6, 1)
+        w = _rot(F, xi[:, 3:])
+        v = _rot(F, xi[:, :3]) + _cross(F[:, :, 3, :], w)
         return v, w
 
     def _mask(self, bodies: Sequence[int]) -> np.ndarray:
