@@ -148,7 +148,9 @@ class SynthesisConfig:
     # follows quality (allegro + mustard: 8% held in the lowest Ferrari-Canny quartile,
     # 91% in the highest). Held raw, polish fc 100 -> 1000, servo squeeze: allegro soup
     # can 79.7 -> 83.2%, mustard 48.8 -> 57.0% (256 each); shadow 64.1 -> 62.5%, 44.5 ->
-    # 41.4% (128); leap 67.2 -> 67.2%, 45.3 -> 45.3% (64); pooled 60.3 -> 62.9%.
+    # 41.4% (128); leap 67.2 -> 67.2%, 45.3 -> 45.3% (64); pooled 60.3 -> 62.9%. Within
+    # noise: the same allegro rows after a change of FK numerics at the 1e-8 level (the
+    # optimization is chaotic) held 79.3% / 50.4% at fc 1000, i.e. +-4-7 points per row.
     polish_steps: int = 100
     polish_weights: EnergyWeights = field(default_factory=lambda: EnergyWeights(
         fc=1000.0, distance=3000.0, pen_hand=3000.0, pen_object=3000.0, self=3000.0))
