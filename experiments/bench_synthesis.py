@@ -39,6 +39,7 @@ defaults except --num / --steps / --batch-size.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -210,13 +211,9 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
     if polish_steps is not None:
         overrides["polish_steps"] = polish_steps
     if polish_fc is not None:
-        import dataclasses
-
         base = synthesis.SynthesisConfig().polish_weights
         overrides["polish_weights"] = dataclasses.replace(base, fc=polish_fc)
     if search_fc is not None:
-        import dataclasses
-
         overrides["weights"] = dataclasses.replace(synthesis.SynthesisConfig().weights, fc=search_fc)
     if batch_size:
         overrides["batch_size"] = batch_size

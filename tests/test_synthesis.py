@@ -136,8 +136,9 @@ def test_run_outputs(run):
 
 
 def test_partial_blocks_and_polish(problem):
-    """A phase whose length is not a multiple of the block compiles once. The polish phase (no switching, penetration weighted up) leaves every contact
-    assignment as the search left it (unless told to move contacts to the nearest
+    """A phase whose length is not a multiple of the block compiles once. The polish
+    phase (no switching, penetration weighted up) leaves every contact assignment as
+    the search left it (unless told to move contacts to the nearest
     candidates, `test_nearest_contacts`) and lowers the hand-into-object penetration."""
     from jaxgrasp.synthesis import optimize
 
