@@ -16,8 +16,7 @@
     <default class="hand">
       <!-- Flexion axis of every phalanx joint is the link's local +y; positive
            flexion turns the link's +z (along the finger) towards +x (palm side). -->
-      <joint type="hinge" axis="0 1 0" damping="0.1" armature="0.002"
-             frictionloss="0.001"/>
+      <joint type="hinge" axis="0 1 0" damping="0.1" armature="0.002"/>
       <position kp="2" forcerange="-0.7 0.7"/>
       <!-- Hand geoms touch objects (contype/conaffinity bit 0 of the scene) but not
            each other: contype=2 never meets conaffinity=1 of another hand geom. -->
