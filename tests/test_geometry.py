@@ -495,6 +495,31 @@ def test_convex_pieces_hull_and_primitives(prims, duck):
         G.convex_pieces(duck, method="vhacd")
 
 
+@pytest.mark.parametrize("tol", [5e-4, 2e-3])
+def test_simplify_hull_stays_within_tolerance(duck, tol):
+    """simplify_hull keeps a subset of the hull's vertices, its surface within ``tol`` of
+    every input vertex (oracle: trimesh's exact closest points), and fewer vertices."""
+    import trimesh
+
+    ((hv, hf),) = G.convex_pieces(duck)
+    sv, sf = G.simplify_hull(hv, tol)
+    simple = trimesh.Trimesh(sv, sf)
+    assert simple.is_convex and simple.is_watertight and simple.volume > 0
+    # A subset of the input: the simplified hull lies inside the original one.
+    d_in = np.min(np.linalg.norm(sv[:, None] - hv[None], axis=-1), axis=1)
+    assert d_in.max() == 0.0
+    _, dist, _ = trimesh.proximity.closest_point(simple, hv)
+    assert dist.max() <= tol * (1 + 1e-9)
+    assert dist.max() > 0.3 * tol  # the tolerance is used, not ignored
+    assert len(sv) < 0.6 * len(hv)
+    # A tetrahedron cannot be simplified; bad tolerances are refused.
+    tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    assert len(G.simplify_hull(tet, 1e-3)[0]) == 4
+    for bad in (0.0, -1e-3, float("nan")):
+        with pytest.raises(ValueError, match="tol must be > 0"):
+            G.simplify_hull(hv, bad)
+
+
 def test_export_mesh_roundtrip(tmp_path, mug, prims):
     import trimesh
 

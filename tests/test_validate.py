@@ -106,6 +106,38 @@ def test_mjx_substitutes_geoms_it_cannot_collide():
         assert any("CAPSULE" in x for x in s.substitutions)
 
 
+@pytest.mark.skipif(not HAVE_CAN, reason="shared objects not available")
+def test_c_scene_simplifies_the_object_hull_within_its_tolerance():
+    """C scenes collide a mesh object through its hull simplified within
+    ``hull_tolerance`` (recorded as a substitution); ``None`` keeps the whole hull."""
+    from jaxgrasp.geometry import convex_pieces, load_object
+
+    ((hv, _),) = convex_pieces(load_object(CAN, sdf_resolution=16, num_surface_points=16))
+    full = build_scene("allegro", CAN, hull_tolerance=None)
+    simple = build_scene("allegro", CAN)  # default tolerance
+    g_full, g_simple = full.obj_geoms[0], simple.obj_geoms[0]
+    n_full = full.model.mesh_vertnum[full.model.geom_dataid[g_full]]
+    n_simple = simple.model.mesh_vertnum[simple.model.geom_dataid[g_simple]]
+    assert n_full == len(hv) and n_simple < 0.5 * n_full
+    assert any(f"{n_full} -> {n_simple}" in x for x in simple.substitutions)
+    assert not any("hull vertices" in x for x in full.substitutions)
+    # Every hull vertex lies within the tolerance of the simplified mesh MuJoCo collides.
+    import trimesh
+
+    m = simple.model
+    mid = m.geom_dataid[g_simple]
+    va, fa = m.mesh_vertadr[mid], m.mesh_faceadr[mid]
+    V = m.mesh_vert[va: va + m.mesh_vertnum[mid]]
+    F = m.mesh_face[fa: fa + m.mesh_facenum[mid]]
+    # MuJoCo stores mesh vertices in the mesh's own frame: place them like the geom.
+    R = m.geom_quat[g_simple]
+    Rm = np.zeros(9)
+    mujoco.mju_quat2Mat(Rm, R)
+    Vw = V @ Rm.reshape(3, 3).T + m.geom_pos[g_simple]
+    _, dist, _ = trimesh.proximity.closest_point(trimesh.Trimesh(Vw, F), hv)
+    assert dist.max() <= 5e-4 + 1e-6
+
+
 def test_joint_targets_to_ctrl_uses_each_actuators_force_law():
     s = build_scene("parallel_jaw", BOX)
     np.testing.assert_allclose(

@@ -6,7 +6,8 @@ trimesh is imported lazily inside the loaders, so ``import jaxgrasp`` stays ligh
 * ``load_object(spec, ...)`` -> ``ObjectModel`` (a pytree; pass it into ``jax.jit``).
 * ``object_sdf`` / ``object_sdf_and_normal``: differentiable JAX queries, analytic for
   primitives, tricubic Catmull-Rom interpolation of an exact SDF grid for meshes.
-* ``sample_surface``, ``object_mesh``, ``export_mesh``, ``convex_pieces``: NumPy side.
+* ``sample_surface``, ``object_mesh``, ``export_mesh``, ``convex_pieces``,
+  ``simplify_hull``: NumPy side.
 * ``builtin_objects()``: objects that need no file (primitives, a bottle, a mug).
 
 Frames, grid layout, interpolation and the tie rules at kinks are documented in
@@ -43,6 +44,7 @@ from ._object import default_cache_dir as default_cache_dir
 from ._object import load_object as load_object
 from ._query import collision_object as collision_object
 from ._query import convex_pieces as convex_pieces
+from ._query import simplify_hull as simplify_hull
 from ._query import export_mesh as export_mesh
 from ._query import object_mesh as object_mesh
 from ._query import object_sdf as object_sdf
@@ -55,6 +57,7 @@ __all__ = [
     "builtin_objects",
     "collision_object",
     "convex_pieces",
+    "simplify_hull",
     "default_cache_dir",
     "export_mesh",
     "load_object",

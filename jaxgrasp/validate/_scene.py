@@ -110,6 +110,10 @@ def _mjx_supported(t1: int, t2: int) -> bool:
 
 
 MJX_MAX_HULL_VERTICES = 64
+# C backend: each convex piece of a mesh object is replaced by the hull of a subset of
+# its vertices within this distance (m) of it (`jaxgrasp.geometry.simplify_hull`): the
+# collision cost grows with hull vertices and scanned meshes carry hundreds on their rims.
+HULL_TOLERANCE = 5e-4
 
 
 def _farthest_points(V: np.ndarray, k: int) -> np.ndarray:
@@ -140,6 +144,7 @@ def build_scene(
     noslip_iterations: int = 2,
     protocol: Protocol = PROTOCOL,
     convex_method: str = "hull",
+    hull_tolerance: float | None = HULL_TOLERANCE,
 ) -> Scene:
     """Build the validation scene for one hand and one object.
 
@@ -155,6 +160,11 @@ def build_scene(
             (`jaxgrasp.geometry.convex_pieces`): ``"hull"`` (one piece, how MuJoCo
             collides a single mesh geom anyway) or ``"coacd"`` (approximate convex
             decomposition, as DexGraspBench; needs the optional ``coacd`` package).
+        hull_tolerance: C scenes (not ``for_mjx``): simplify each convex piece to the
+            hull of a subset of its vertices within this distance (m), so that the
+            object's surfaces move inwards by at most that much; ``None`` keeps every
+            hull vertex. Measured (YCB soup can, 128 synthesized Allegro grasps): 709 ->
+            ~150 vertices at 0.5 mm, C validation ~25% faster, the same labels.
 
     Returns:
         A `Scene` (compiled model + indices).
@@ -278,6 +288,17 @@ def build_scene(
             substitutions.append(
                 f"object mesh pieces reduced to <= {MJX_MAX_HULL_VERTICES} hull vertices")
         pieces = reduced
+    if obj_kind == "mesh" and not for_mjx and hull_tolerance is not None:
+        from ..geometry import simplify_hull
+
+        n_before = sum(len(V) for V, _ in pieces)
+        pieces = [simplify_hull(V, hull_tolerance) for V, _ in pieces]
+        n_after = sum(len(V) for V, _ in pieces)
+        if n_after < n_before:
+            substitutions.append(
+                f"object hull vertices {n_before} -> {n_after} "
+                f"(within {hull_tolerance * 1e3:g} mm)"
+            )
     if obj_kind == "mesh":
         for i, (V, F) in enumerate(pieces):
             mname = f"object_piece{i}"
