@@ -47,6 +47,13 @@ Deviations from DexGraspBench (measured in experiments/bench_validation.py and t
 - Mesh objects collide through their convex hull by default (``convex_method="hull"``);
   ``"coacd"`` gives DexGraspBench's convex decomposition when the optional package is
   installed (it was not on the development machine).
+- C backend: each convex piece is collided as the hull of a subset of its vertices
+  within 0.5 mm of it (``build_scene(hull_tolerance=)``; ``None`` keeps all), listed in
+  the substitutions. Scanned meshes carry hundreds of hull vertices on their rims and
+  MuJoCo's convex collision cost grows with them (soup can 709 -> 132 vertices, ~20%
+  faster); 95-98% of synthesized grasps keep their label, about as many as keep it
+  when the object is shifted by 0.5 mm. MJX scenes keep at most 64 hull vertices
+  (farthest-point subset).
 """
 
 from __future__ import annotations

@@ -164,7 +164,7 @@ def build_scene(
             hull of a subset of its vertices within this distance (m), so that the
             object's surfaces move inwards by at most that much; ``None`` keeps every
             hull vertex. Measured (YCB soup can, 128 synthesized Allegro grasps): 709 ->
-            ~150 vertices at 0.5 mm, C validation ~25% faster, the same labels.
+            ~150 vertices at 0.5 mm, C validation ~20% faster, 95-98% the same labels.
 
     Returns:
         A `Scene` (compiled model + indices).
