@@ -518,6 +518,9 @@ def test_simplify_hull_stays_within_tolerance(duck, tol):
     for bad in (0.0, -1e-3, float("nan")):
         with pytest.raises(ValueError, match="tol must be > 0"):
             G.simplify_hull(hv, bad)
+    for bad in (hv[:, :2], hv[:3], np.where(np.arange(len(hv))[:, None] == 5, np.nan, hv)):
+        with pytest.raises(ValueError, match="finite"):
+            G.simplify_hull(bad, tol)
 
 
 def test_export_mesh_roundtrip(tmp_path, mug, prims):

@@ -244,10 +244,11 @@ def simplify_hull(vertices, tol: float):
     the input's hull, so surfaces move inwards by at most ``tol``.
 
     Why: MuJoCo's convex collision cost grows with the hull's vertex count (measured on
-    the YCB soup can, C validation of 128 Allegro grasps: 709 hull vertices 7.7 grasps/s,
-    132 vertices within 0.5 mm ~10 grasps/s, same labels), and scanned meshes carry
-    hundreds of hull vertices on their rims that change the shape by far less than a
-    millimetre.
+    the YCB soup can, C validation of 128 synthesized Allegro grasps: 709 hull vertices
+    7.8 grasps/s, 132 within 0.5 mm 9.3 grasps/s, 98% of the labels unchanged), and
+    scanned meshes carry hundreds of hull vertices on their rims that change the shape
+    by far less than a millimetre. Input too degenerate for a hull of the seed points
+    (Qhull refuses it) is returned as its own full hull.
 
     Args:
         vertices: (n, 3) points (typically a convex hull's vertices).
@@ -256,14 +257,25 @@ def simplify_hull(vertices, tol: float):
         ``(V, F)``: hull vertices (m, 3) and outward-wound triangles (k, 3).
     """
     V = np.asarray(vertices, np.float64)
+    if V.ndim != 2 or V.shape[1] != 3 or len(V) < 4 or not np.all(np.isfinite(V)):
+        raise ValueError(
+            f"simplify_hull: vertices must be finite (n >= 4, 3) points, got shape "
+            f"{V.shape}" + ("" if np.all(np.isfinite(V)) else " with non-finite values")
+        )
     if not tol > 0:
         raise ValueError(f"simplify_hull: tol must be > 0, got {tol!r}")
     key = (_mesh.mesh_hash(V.tobytes()), float(tol))
-    if key in _SIMPLIFIED:
-        return _SIMPLIFIED[key]
+    if key not in _SIMPLIFIED:
+        _SIMPLIFIED[key] = _simplify(V, tol)
+    return tuple(a.copy() for a in _SIMPLIFIED[key])
+
+
+def _simplify(V, tol):
+    from scipy.spatial import QhullError
+
     if len(V) <= 8:
-        res = _hull(V)
-    else:
+        return _hull(V)
+    try:
         idx = [int(np.argmax(np.linalg.norm(V - V.mean(0), axis=1)))]
         far = np.linalg.norm(V - V[idx[0]], axis=1)
         for _ in range(7):
@@ -273,7 +285,7 @@ def simplify_hull(vertices, tol: float):
             res = _hull(V[idx])
             d = _hull_distances(V, *res)
             if d.max() <= tol or len(idx) >= len(V):
-                break
+                return res
             per_round = max(1, len(idx) // 8)
             new: list[int] = []
             for j in np.argsort(-d):
@@ -283,8 +295,8 @@ def simplify_hull(vertices, tol: float):
                 if all(np.linalg.norm(V[j] - V[k]) > d[j] + 4 * tol for k in new):
                     new.append(int(j))
             idx += new
-    _SIMPLIFIED[key] = res
-    return res
+    except QhullError:
+        return _hull(V)
 
 
 def convex_pieces(
