@@ -32,6 +32,11 @@ Two measurements, printed as a table and written to experiments/results/bench_sy
 
     The target of issue 4 is >= 1000 status-ok grasps per minute per object on 2 cores.
 
+(c) With ``--seeds 0 1 2 ...``: every row of (b) once per seed, and per arm the mean +-
+    standard deviation over seeds and the pooled held raw with its binomial standard
+    error. The optimization is chaotic (a 1e-8 change of the kinematics moved held raw by
+    4-7 points per 256-candidate row), so an A/B needs several seeds to mean anything.
+
 Not a test. Nothing here is tuned per hand or object: every run uses SynthesisConfig's
 defaults except --num / --steps / --batch-size.
 """
@@ -202,12 +207,13 @@ def pca_first_ratio(qpos: np.ndarray) -> float:
 def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size: int | None,
                      bins: int, validate: bool, workers: int, squeeze: str = "servo",
                      hand_mesh: str = "bounding", polish_steps: int | None = None,
-                     polish_fc: float | None = None, search_fc: float | None = None) -> dict:
+                     polish_fc: float | None = None, search_fc: float | None = None,
+                     seed: int = 0) -> dict:
     import jax
 
     from jaxgrasp import geometry, io, synthesis
 
-    overrides = {"num": num, "steps": steps, "hand_mesh": hand_mesh}
+    overrides = {"num": num, "steps": steps, "hand_mesh": hand_mesh, "seed": seed}
     if polish_steps is not None:
         overrides["polish_steps"] = polish_steps
     if polish_fc is not None:
@@ -262,7 +268,7 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
     q_ok = res["grasp_qpos"][ok]
     row = {
         "hand": hand, "hand_spec": spec, "object": os.path.basename(obj_spec),
-        "hand_mesh": hand_mesh, "num": num, "steps": steps, "polish_steps": config.polish_steps, "batch_size": B, "n_joints": hand_model.n_joints,
+        "hand_mesh": hand_mesh, "seed": seed, "num": num, "steps": steps, "polish_steps": config.polish_steps, "batch_size": B, "n_joints": hand_model.n_joints,
         "n_contacts": int(problem.contact_slots.shape[0]),
         "fc_exact": int(res["fc_exact"].sum()),
         "pen_lt_1mm": int((res["max_penetration"] < config.max_penetration).sum()),
@@ -346,14 +352,14 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
         lines += [
             "(b) end to end: ok = exact FC & penetration < 1 mm & contact distance < 2 mm; "
             "valid = holds in MuJoCo",
-            f"{'hand':<13}{'object':<26}{'N':>5}{'steps':>8}{'FC':>5}{'ok':>5}{'valid':>6}"
+            f"{'hand':<13}{'object':<26}{'seed':>5}{'N':>5}{'steps':>8}{'FC':>5}{'ok':>5}{'valid':>6}"
             f"{'wall s':>8}{'1-time s':>9}{'ok/min':>8}{'ok/min*':>8}{'valid/min*':>11}"
             f"{'H bits':>7}{'PCA1':>6}{'held raw':>9}{'<1mm':>6}{'held|ok':>8}{'plan raw':>9}{'plan|ok':>8}",
-            "-" * 163,
+            "-" * 168,
         ]
         for r in e2e:
             lines.append(
-                f"{_hand_label(r):<13}{r['object'].replace('.obj', '')[:25]:<26}{r['num']:>5}{str(r['steps']) + '+' + str(r.get('polish_steps', 0)):>8}"
+                f"{_hand_label(r):<13}{r['object'].replace('.obj', '')[:25]:<26}{r.get('seed', 0):>5}{r['num']:>5}{str(r['steps']) + '+' + str(r.get('polish_steps', 0)):>8}"
                 f"{r['fc_exact']:>5}{r['status_ok']:>5}{_fmt(r['valid'], 'd'):>6}"
                 f"{r['wall_s']:>8.0f}{r['build_s'] + r['compile_est_s']:>9.0f}"
                 f"{r['ok_per_min']:>8.1f}{r['ok_per_min_steady']:>8.1f}"
@@ -365,7 +371,7 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
                 f"{_fmt(r.get('raw_success_rate_plan'), '.0%'):>9}"
                 f"{_fmt(r.get('success_rate_status_ok_plan'), '.0%'):>8}")
         lines += [
-            "-" * 163,
+            "-" * 168,
             "held raw: share of all candidates (before any filtering) that hold in MuJoCo "
             "(issue 5's success rate); <1mm: held and MuJoCo's penetration at the grasp "
             "< 1 mm; held|ok: share of the ok ones. plan raw / plan|ok (--squeeze both): the same "
@@ -380,7 +386,48 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
             f"ok/min here: {max(r['ok_per_min_steady'] for r in e2e):.1f} "
             f"({max(r['ok_per_min_steady'] for r in e2e) / TARGET_PER_MIN:.1%} of the target).",
         ]
+        lines += seed_summary(e2e)
     return "\n".join(lines)
+
+
+def _arm(r: dict) -> tuple:
+    return (_hand_label(r), r["object"].replace(".obj", ""), r["num"], r.get("polish_fc"),
+            r.get("search_fc"))
+
+
+def seed_summary(e2e: list[dict]) -> list[str]:
+    """Per arm (hand, object, N, fc weights) over its seeds: mean +- sample standard
+    deviation of held raw, status ok and steady ok/min, and the pooled held raw with its
+    binomial standard error. Empty unless some arm ran with several seeds."""
+    arms: dict[tuple, list[dict]] = {}
+    for r in e2e:
+        arms.setdefault(_arm(r), []).append(r)
+    if all(len(v) < 2 for v in arms.values()):
+        return []
+
+    def ms(x, spec):
+        x = np.asarray([np.nan if v is None else v for v in x], float)
+        sd = np.std(x, ddof=1) if len(x) > 1 else np.nan
+        return f"{format(np.mean(x), spec)} +- {format(sd, spec)}"
+
+    out = ["", "(c) over seeds: mean +- standard deviation of the per-seed rows; pooled: "
+           "all candidates of the arm, +- one binomial standard error",
+           f"{'hand':<13}{'object':<26}{'N':>5}{'fc s/p':>12}{'seeds':>6}{'held raw':>18}"
+           f"{'pooled held':>18}{'status ok':>16}{'ok/min*':>16}", "-" * 130]
+    for (hand, obj, n, pfc, sfc), rows in arms.items():
+        held = [r.get("raw_success_rate") for r in rows]
+        if any(h is None for h in held):
+            pooled = "-"
+        else:
+            k, tot = sum(h * r["num"] for h, r in zip(held, rows)), sum(r["num"] for r in rows)
+            p_ = k / tot
+            pooled = f"{p_:.1%} +- {np.sqrt(p_ * (1 - p_) / tot):.1%}"
+        out.append(
+            f"{hand:<13}{obj[:25]:<26}{n:>5}{_fmt(sfc, 'g') + '/' + _fmt(pfc, 'g'):>12}"
+            f"{len(rows):>6}{ms([100 * h if h is not None else None for h in held], '.1f'):>18}"
+            f"{pooled:>18}{ms([r['status_ok'] for r in rows], '.1f'):>16}"
+            f"{ms([r['ok_per_min_steady'] for r in rows], '.1f'):>16}")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -398,6 +445,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="force-closure weights of the search to compare in the same run (default: config)")
     p.add_argument("--polish-fc", type=float, nargs="+", default=[None],
                    help="force-closure weights of the polish to compare in the same run (default: config)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0],
+                   help="synthesis seeds: several give independent samples of every row and a "
+                        "mean +- standard deviation per arm (the optimization is chaotic: held "
+                        "raw moves by ~5 points at N = 256 between samples)")
     p.add_argument("--batch-size", type=int, default=None, help="candidates per chunk (default: config)")
     p.add_argument("--batches", type=int, nargs="*", default=[1024, 4096],
                    help="batch sizes of the energy+gradient throughput (none: skip)")
@@ -438,14 +489,16 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_end_to_end:
         for hand in args.hands:
             for name in objects:
-                for mesh, pfc, sfc in [(m, f, g) for m in args.hand_mesh for f in args.polish_fc
-                                       for g in args.search_fc]:
-                    print(f"(b) {hand} ({mesh} mesh links, fc search {sfc} / polish {pfc}) x "
-                          f"{name}: {args.num} candidates x {args.steps} steps", flush=True)
+                for seed, mesh, pfc, sfc in [(e, m, f, g) for e in args.seeds
+                                             for m in args.hand_mesh for f in args.polish_fc
+                                             for g in args.search_fc]:
+                    print(f"(b) {hand} ({mesh} mesh links, fc search {sfc} / polish {pfc}, "
+                          f"seed {seed}) x {name}: {args.num} candidates x {args.steps} steps",
+                          flush=True)
                     r = bench_end_to_end(hand, _object_path(name), args.num, args.steps,
                                          args.batch_size, args.entropy_bins, not args.no_validate,
                                          args.workers, args.squeeze, mesh, args.polish_steps, pfc,
-                                         sfc)
+                                         sfc, seed)
                     r["polish_fc"], r["search_fc"] = pfc, sfc
                     print(f"  ok {r['status_ok']}/{r['num']}, valid {r['valid']}, "
                           f"held raw {r.get('raw_success_rate')}, wall {r['wall_s']:.0f} s", flush=True)
