@@ -417,11 +417,31 @@ def _energy_switched(problem, config, weights, terms, t, R, w, q, idx):
     return total_energy({**terms, **new}, W)
 
 
+@dataclass(frozen=True)
+class _BlockSettings:
+    """The settings a compiled block reads (its static argument). Only these: a static
+    `SynthesisConfig` would compile again for every seed, candidate count or weight
+    (weights are traced in the phase), and keep every such program in memory (a
+    16-run seed x weight study ran a 24 GB machine out of memory)."""
+
+    block: int
+    steps: int
+    temperature: float
+    temperature_final: float
+    lr_decay: float
+    metric_options: tuple
+
+
+def _block_settings(config: SynthesisConfig) -> _BlockSettings:
+    return _BlockSettings(config.block, config.steps, config.temperature,
+                          config.temperature_final, config.lr_decay, config.metric_options)
+
+
 @partial(jax.jit, static_argnames=("config",))
 def _run_block(problem, state: GraspBatch, opt_state, key, step0, n_active, phase,
-               config: SynthesisConfig):
+               config: _BlockSettings):
     """``n_active`` (traced, <= ``config.block``) optimizer steps of a phase (`_phases`),
-    one compiled function for all blocks.
+    one compiled function for all blocks. ``config``: `_block_settings` of the run.
 
     The scan always has ``config.block`` iterations; those past ``n_active`` leave the
     carry as it is (a `lax.cond`, so they cost nothing but the branch). A phase whose
@@ -535,7 +555,8 @@ def optimize(
             if phase.get("nearest"):
                 state = nearest_contacts(problem, state)
             state, opt_state, key, energies = _run_block(
-                problem, state, opt_state, key, jnp.asarray(k), jnp.asarray(n), traced, config
+                problem, state, opt_state, key, jnp.asarray(k), jnp.asarray(n), traced,
+                _block_settings(config),
             )
             curve.append(np.asarray(energies)[:n])
             k += n
@@ -556,11 +577,11 @@ _TORSION = 0.02
 STATUS = ("ok", "not_force_closure", "penetration", "contact_far", "nonfinite")
 
 
-@partial(jax.jit, static_argnames=("config",))
-def _final_terms(problem, state: GraspBatch, config: SynthesisConfig):
+@partial(jax.jit, static_argnames=("weights",))
+def _final_terms(problem, state: GraspBatch, weights: EnergyWeights):
     T = state.T_world_root()
-    terms = energy_terms(problem, T, state.q, state.contact_idx, fc_cap=config.weights.fc_cap)
-    terms["total"] = total_energy(terms, config.weights)
+    terms = energy_terms(problem, T, state.q, state.contact_idx, fc_cap=weights.fc_cap)
+    terms["total"] = total_energy(terms, weights)
     T_bodies = forward_kinematics(problem.hand, state.q, T)
     idx = state.contact_idx
     bodies = jnp.asarray(problem.cand_body, jnp.int32)[idx]  # (B, K)
@@ -660,7 +681,7 @@ def finalize(problem: GraspProblem, state: GraspBatch, config: SynthesisConfig) 
     """Exact checks, statuses, pre-grasp/grasp/squeeze qpos for a batch (NumPy out)."""
     from . import analysis
 
-    terms, x, n_in, pen = jax.device_get(_final_terms(problem, state, config))
+    terms, x, n_in, pen = jax.device_get(_final_terms(problem, state, config.weights))
     x, n_in = np.asarray(x), np.asarray(n_in)
     model = problem.contact_model
     gamma = _TORSION if model == "soft_finger" else None

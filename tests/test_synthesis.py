@@ -15,6 +15,7 @@ from jaxgrasp.cli import main as cli_main
 from jaxgrasp.energy import TERMS, energy_terms, total_energy
 from jaxgrasp.synthesis import (
     SynthesisConfig,
+    _final_terms,
     _run_block,
     build_problem,
     canonical_posture,
@@ -199,6 +200,21 @@ def test_deterministic_and_no_recompile(sphere, run):
     assert _run_block._cache_size() == before  # same hand, object, shapes: no compile
     for k in ("grasp_qpos", "pregrasp_qpos", "status"):
         np.testing.assert_array_equal(again[k], run[k])
+    # Another seed, other search weights and another candidate count in the same batch
+    # shape are new values, not new programs: the blocks compile once per (hand,
+    # object, shapes), and the final terms once per weights.
+    blocks, finals = _run_block._cache_size(), _final_terms._cache_size()
+    other = dataclasses.replace(
+        CONFIG, seed=CONFIG.seed + 1, num=2 * CONFIG.batch_size,
+        weights=dataclasses.replace(CONFIG.weights, fc=2 * CONFIG.weights.fc),
+    )
+    res = synthesize("allegro", sphere, dataclasses.replace(other, weights=CONFIG.weights),
+                     progress=False)
+    assert _run_block._cache_size() == blocks and _final_terms._cache_size() == finals
+    assert len(res["grasp_qpos"]) == other.num
+    assert not np.array_equal(res["grasp_qpos"][: CONFIG.num], run["grasp_qpos"])
+    synthesize("allegro", sphere, other, progress=False)
+    assert _run_block._cache_size() == blocks
 
 
 def test_cli_writes_a_grasp_file(tmp_path, capsys):
