@@ -133,7 +133,13 @@ class SynthesisConfig:
     hand_mesh: str = "bounding"
     n_object_points: int = 384  # object-into-hand samples (192 let more pre-grasps penetrate)
     table_height: float | None = None
-    weights: EnergyWeights = field(default_factory=EnergyWeights)
+    # The search weighs grasp quality 3x the energy's default (fc 3000): physics success
+    # follows grasp quality. Measured with `bench_synthesis.py --search-fc 1000 3000
+    # --seeds 1 2` (128 candidates x 2 seeds per arm, mean held raw, 1000 -> 3000):
+    # Menagerie Allegro soup can 78.9 -> 83.6%, mustard 49.6 -> 60.2%; Shadow 73.4 ->
+    # 73.0%, 43.8 -> 49.6%; pooled 61.4 -> 66.6% (one standard error of the difference
+    # ~2 points); status ok about unchanged (Allegro -3%, Shadow +4%).
+    weights: EnergyWeights = field(default_factory=lambda: EnergyWeights(fc=3000.0))
     # The inner barrier solve during optimization: fewer path-following stages than the
     # metric's default (36 ms vs 106 ms per 256 grasps; the sign agrees with the full
     # solve on ~98% of random grasps). Final values use the full solve.
@@ -143,8 +149,9 @@ class SynthesisConfig:
     # ``polish_lr_scale`` x the step scales) with ``polish_weights``: penetration pushed
     # out harder once the grasp is found. Menagerie allegro + soup can, 64 candidates:
     # held in MuJoCo 78% -> 78%, held with penetration < 1 mm 14% -> 58%, status ok
-    # 16% -> 56% (MuJoCo's median penetration 1.80 -> 0.68 mm). Force closure keeps the
-    # search's weight: relaxed to 100 it let grasp quality drain, and physics success
+    # 16% -> 56% (MuJoCo's median penetration 1.80 -> 0.68 mm). Force closure stays at
+    # 1000 (the search's weight when this was measured; the search now uses 3000 and
+    # was measured with this polish): relaxed to 100 it let grasp quality drain, and physics success
     # follows quality (allegro + mustard: 8% held in the lowest Ferrari-Canny quartile,
     # 91% in the highest). Held raw, polish fc 100 -> 1000, servo squeeze: allegro soup
     # can 79.7 -> 83.2%, mustard 48.8 -> 57.0% (256 each); shadow 64.1 -> 62.5%, 44.5 ->
