@@ -151,7 +151,8 @@ class SynthesisConfig:
     # held in MuJoCo 78% -> 78%, held with penetration < 1 mm 14% -> 58%, status ok
     # 16% -> 56% (MuJoCo's median penetration 1.80 -> 0.68 mm). Force closure stays at
     # 1000 (the search's weight when this was measured; the search now uses 3000 and
-    # was measured with this polish): relaxed to 100 it let grasp quality drain, and physics success
+    # was measured with this polish): relaxed to 100 it let grasp quality drain, and
+    # physics success
     # follows quality (allegro + mustard: 8% held in the lowest Ferrari-Canny quartile,
     # 91% in the highest). Held raw, polish fc 100 -> 1000, servo squeeze: allegro soup
     # can 79.7 -> 83.2%, mustard 48.8 -> 57.0% (256 each); shadow 64.1 -> 62.5%, 44.5 ->

@@ -224,15 +224,11 @@ def _hull_distances(p, V, F):
     nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
     plane = p @ nrm.T - np.einsum("fi,fi->f", nrm, tri[:, 0])  # (n, F)
-    out = np.zeros(len(p))  # points on the surface (no positive plane distance)
     i, f = np.nonzero(plane > 0.0)
-    if len(i):
-        q, _, _ = _closest_on_triangles(p[i], tri[f, 0], tri[f, 1], tri[f, 2])
-        d = np.linalg.norm(q - p[i], axis=1)
-        best = np.full(len(p), np.inf)
-        np.minimum.at(best, i, d)
-        out = np.where(np.isfinite(best), best, 0.0)
-    return out
+    q, _, _ = _closest_on_triangles(p[i], tri[f, 0], tri[f, 1], tri[f, 2])
+    best = np.full(len(p), np.inf)
+    np.minimum.at(best, i, np.linalg.norm(q - p[i], axis=1))
+    return np.where(np.isfinite(best), best, 0.0)  # inf: on the surface (no plane seen)
 
 
 def simplify_hull(vertices, tol: float):
@@ -270,17 +266,24 @@ def simplify_hull(vertices, tol: float):
     return tuple(a.copy() for a in _SIMPLIFIED[key])
 
 
+def farthest_point_indices(V: np.ndarray, k: int) -> list[int]:
+    """Indices of ``k`` of the points ``V`` (n, 3) by farthest-point sampling, starting
+    from the point farthest from their mean (deterministic)."""
+    idx = [int(np.argmax(np.linalg.norm(V - V.mean(0), axis=1)))]
+    far = np.linalg.norm(V - V[idx[0]], axis=1)
+    for _ in range(min(k, len(V)) - 1):
+        idx.append(int(np.argmax(far)))
+        far = np.minimum(far, np.linalg.norm(V - V[idx[-1]], axis=1))
+    return idx
+
+
 def _simplify(V, tol):
     from scipy.spatial import QhullError
 
     if len(V) <= 8:
         return _hull(V)
     try:
-        idx = [int(np.argmax(np.linalg.norm(V - V.mean(0), axis=1)))]
-        far = np.linalg.norm(V - V[idx[0]], axis=1)
-        for _ in range(7):
-            idx.append(int(np.argmax(far)))
-            far = np.minimum(far, np.linalg.norm(V - V[idx[-1]], axis=1))
+        idx = farthest_point_indices(V, 8)
         while True:
             res = _hull(V[idx])
             d = _hull_distances(V, *res)

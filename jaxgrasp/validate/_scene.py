@@ -118,12 +118,9 @@ HULL_TOLERANCE = 5e-4
 
 def _farthest_points(V: np.ndarray, k: int) -> np.ndarray:
     """k of the points V (n, 3) by farthest-point sampling (deterministic)."""
-    idx = [int(np.argmax(np.linalg.norm(V - V.mean(0), axis=1)))]
-    dist = np.linalg.norm(V - V[idx[0]], axis=1)
-    for _ in range(k - 1):
-        idx.append(int(np.argmax(dist)))
-        dist = np.minimum(dist, np.linalg.norm(V - V[idx[-1]], axis=1))
-    return V[idx]
+    from ..geometry._query import farthest_point_indices
+
+    return V[farthest_point_indices(V, k)]
 
 
 def _cylinder_mesh(radius: float, half_height: float, n: int = 24):
