@@ -45,7 +45,10 @@ def _add_synthesize(sub: Any) -> None:
     p.add_argument("--batch-size", type=int, default=d.batch_size,
                    help="candidates per compiled chunk (bounds memory)")
     p.add_argument("--contacts", type=int, default=None,
-                   help="number of contacts K; None (omitted) = one contact per finger")
+                   help="number of contacts K, each drawn from all the hand's contact "
+                   "candidates (distinct); omitted: one contact per finger (the default held "
+                   "more grasps in physics: Menagerie Allegro + mustard, 128, 50%% vs 30%% "
+                   "at K=6)")
     p.add_argument("--mu", type=float, default=d.mu, help="friction coefficient for the metric")
     p.add_argument("--collision", choices=["hull", "coacd", "mesh"], default="hull",
                    help="object shape a mesh is optimized against and validated with: its "

@@ -116,6 +116,9 @@ class GraspProblem:
         cand_body, hand_point_body, core_body: static body index per candidate /
             sample / core point.
         contact_model: metric contact model (static).
+        cand_finger: static finger index per candidate (``-2 - body`` for candidates
+            off the fingers, e.g. on the palm): what `jaxgrasp.synthesis.nearest_contacts`
+            keeps each contact on (empty: one finger for all).
     """
 
     hand: HandModel
@@ -136,6 +139,7 @@ class GraspProblem:
     hand_point_body: tuple[int, ...] = field(metadata=dict(static=True))
     core_body: tuple[int, ...] = field(metadata=dict(static=True))
     contact_model: str = field(default="point_friction", metadata=dict(static=True))
+    cand_finger: tuple[int, ...] = field(default=(), metadata=dict(static=True))
 
 
 def _runs(bodies: tuple[int, ...]) -> list[tuple[int, int, int]]:

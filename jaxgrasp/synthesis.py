@@ -94,7 +94,9 @@ class SynthesisConfig:
     batch_size: int = 256  # candidates per compiled chunk (bounds memory)
     block: int = 25  # steps per compiled block (progress granularity)
     # Contacts: one per finger by default (each contact switches among its finger's
-    # candidates); an int K instead draws K contacts from all candidates.
+    # candidates); an int K instead draws K distinct contacts from all candidates.
+    # Measured, Menagerie Allegro + mustard, 128 candidates, seed 0: per finger held 50%
+    # in physics (status ok 92), K = 6 held 30% (status ok 50).
     n_contacts: int | None = None
     mu: float = 0.6  # friction used by the metric (the validation protocol's 0.6)
     # None: point contacts with friction, or soft fingers when there are < 3 contacts
@@ -263,6 +265,7 @@ def build_problem(
         contact_model=model,
         contact_slots=jnp.asarray(slots),
         contact_counts=jnp.asarray(counts),
+        cand_finger=tuple(int(f) if f >= 0 else -2 - int(b) for f, b in zip(cands.finger, cands.body)),
     )
     return problem, approach_frame(problem)
 
@@ -366,6 +369,16 @@ def initialize(
     counts = np.asarray(problem.contact_counts)
     pick = (rng.random((num, len(counts))) * counts[None]).astype(np.int32)
     idx = slots[np.arange(len(counts))[None], pick]
+    # Distinct contacts per grasp where slots share candidates (``n_contacts=K``; with one
+    # slot per finger this never draws again, so the default's stream is unchanged).
+    for b in np.flatnonzero([len(set(r)) < len(r) for r in idx]):
+        seen: set[int] = set()
+        for k in range(len(counts)):
+            if idx[b, k] in seen:
+                free = [c for c in slots[k, :counts[k]] if c not in seen]
+                if free:
+                    idx[b, k] = free[rng.integers(len(free))]
+            seen.add(int(idx[b, k]))
     del obj_pts
     dtype = problem.hand.joint_twists.dtype
     return GraspBatch(
@@ -487,6 +500,11 @@ def _run_block(problem, state: GraspBatch, opt_state, key, step0, n_active, phas
         # a full energy evaluation, each step of a switching phase).
         E_new = _energy_switched(problem, config, weights, terms, state.t, state.R, w,
                                  state.q, new_idx)
+        # Two contacts on one candidate: rejected (possible where slots share candidates,
+        # ``n_contacts=K``; the metric's barrier does not stop it on its own).
+        K = new_idx.shape[-1]
+        same = (new_idx[:, :, None] == new_idx[:, None, :]) & ~jnp.eye(K, dtype=bool)[None]
+        E_new = jnp.where(jnp.any(same, axis=(1, 2)), jnp.inf, E_new)
         accept = jax.random.uniform(k3, E.shape) < jnp.exp(jnp.minimum((E - E_new) / temp, 0.0))
         idx = jnp.where(accept[:, None], new_idx, state.contact_idx)
         return idx, jnp.minimum(E, E_new)
@@ -527,17 +545,36 @@ def _run_block(problem, state: GraspBatch, opt_state, key, step0, n_active, phas
 
 @jax.jit
 def nearest_contacts(problem: GraspProblem, state: GraspBatch) -> GraspBatch:
-    """Each contact reassigned to the candidate of its slot (finger) nearest the object
-    surface (smallest |signed distance|) at the current pose."""
+    """Each contact reassigned to the candidate nearest the object surface (smallest
+    |signed distance|) at the current pose, among those of its slot on the same finger
+    as its current candidate (palm candidates: the same link) that no earlier contact of
+    the grasp has taken.
+
+    With one contact per finger (the default) that is the nearest candidate of the
+    finger. With contacts drawn from all candidates (``n_contacts=K``) the finger rule
+    and the exclusion keep the contacts where the search spread them: without them all
+    K moved to the one candidate nearest the surface, and no grasp was in force closure.
+    """
     T_bodies = forward_kinematics(problem.hand, state.q, state.T_world_root())
     cand_x = _points_world(T_bodies, problem.cand_body, problem.cand_points)  # (B, M, 3)
     d = jnp.abs(_geometry.object_sdf(problem.obj, cand_x))  # (B, M)
+    B, M = d.shape
     slots = problem.contact_slots  # (K, L), padded past contact_counts
     valid = jnp.arange(slots.shape[1])[None, :] < problem.contact_counts[:, None]
-    d_slot = jnp.where(valid[None], jnp.take(d, slots, axis=1), jnp.inf)  # (B, K, L)
-    pick = jnp.argmin(d_slot, axis=-1)  # (B, K)
-    idx = jnp.take_along_axis(jnp.broadcast_to(slots[None], d_slot.shape), pick[..., None],
-                              axis=-1)[..., 0]
+    finger = jnp.asarray(problem.cand_finger or (0,) * M, jnp.int32)  # (M,)
+    current = state.contact_idx
+    rows = jnp.arange(B)
+    taken = jnp.zeros((B, M), bool)
+    picks = []
+    for k in range(slots.shape[0]):
+        sl = slots[k]  # (L,)
+        ok = (valid[k][None] & (finger[sl][None] == finger[current[:, k]][:, None])
+              & ~taken[:, sl])  # (B, L)
+        dk = jnp.where(ok, jnp.take(d, sl, axis=1), jnp.inf)
+        new = jnp.where(jnp.any(ok, -1), sl[jnp.argmin(dk, axis=-1)], current[:, k])
+        taken = taken.at[rows, new].set(True)
+        picks.append(new)
+    idx = jnp.stack(picks, -1)
     return GraspBatch(state.t, state.R, state.q, idx.astype(state.contact_idx.dtype))
 
 

@@ -347,6 +347,49 @@ def test_nearest_contacts(problem):
     np.testing.assert_array_equal(nearest_contacts(prob, out).contact_idx, idx)
 
 
+def test_contacts_from_all_candidates_stay_distinct(sphere):
+    """``n_contacts=K`` draws every contact from all candidates. Initialization, contact
+    switching and the polish's nearest-candidate move must keep the K contacts on K
+    distinct candidates: before, the nearest move put all of them on the one candidate
+    nearest the surface and no grasp was in force closure."""
+    from jaxgrasp.energy import _points_world
+    from jaxgrasp.synthesis import nearest_contacts, optimize
+
+    cfg = dataclasses.replace(CONFIG, n_contacts=6, steps=10, polish_steps=0,
+                              switch_prob=1.0, temperature=1e6, temperature_final=1e6)
+    prob, info = build_problem("allegro", sphere, cfg)
+    assert prob.contact_slots.shape[0] == 6
+    assert len(prob.cand_finger) == prob.cand_points.shape[0]
+
+    def distinct(idx):
+        return all(len(set(r)) == len(r) for r in np.asarray(idx).tolist())
+
+    st = initialize(prob, info, 64, cfg, seed=2)
+    assert distinct(st.contact_idx)
+    # Nearest move: same finger as before, not taken by an earlier contact, nearest.
+    out = nearest_contacts(prob, st)
+    assert distinct(out.contact_idx)
+    finger = np.asarray(prob.cand_finger)
+    Tb = jg.forward_kinematics(prob.hand, st.q, st.T_world_root())
+    d = np.abs(np.asarray(geometry.object_sdf(
+        prob.obj, _points_world(Tb, prob.cand_body, prob.cand_points))))
+    before, after = np.asarray(st.contact_idx), np.asarray(out.contact_idx)
+    for b in range(after.shape[0]):
+        taken: set[int] = set()
+        for k in range(after.shape[1]):
+            allowed = [c for c in range(len(finger))
+                       if finger[c] == finger[before[b, k]] and c not in taken]
+            assert after[b, k] in allowed
+            assert d[b, after[b, k]] == d[b, allowed].min()
+            taken.add(int(after[b, k]))
+    # Switching: every contact proposes a new candidate every step and (at this
+    # temperature) nearly every proposal is accepted, except those that duplicate one.
+    small = initialize(prob, info, 6, cfg, seed=4)
+    searched, _ = optimize(prob, small, cfg, jax.random.key(0))
+    assert distinct(searched.contact_idx)
+    assert np.mean(np.asarray(searched.contact_idx) != np.asarray(small.contact_idx)) > 0.5
+
+
 def test_build_problem_takes_an_object_spec_and_rejects_other_types(problem):
     p2, _ = build_problem("allegro", "sphere:0.035", CONFIG)
     np.testing.assert_array_equal(np.asarray(p2.object_points), np.asarray(problem[0].object_points))
