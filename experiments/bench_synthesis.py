@@ -208,7 +208,7 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
                      bins: int, validate: bool, workers: int, squeeze: str = "servo",
                      hand_mesh: str = "bounding", polish_steps: int | None = None,
                      polish_fc: float | None = None, search_fc: float | None = None,
-                     seed: int = 0) -> dict:
+                     seed: int = 0, mu: float | None = None) -> dict:
     import jax
 
     from jaxgrasp import geometry, io, synthesis
@@ -221,6 +221,8 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
         overrides["polish_weights"] = dataclasses.replace(base, fc=polish_fc)
     if search_fc is not None:
         overrides["weights"] = dataclasses.replace(synthesis.SynthesisConfig().weights, fc=search_fc)
+    if mu is not None:  # the synthesis' friction (metric, exact checks, squeeze); physics keeps 0.6
+        overrides["mu"] = mu
     if batch_size:
         overrides["batch_size"] = batch_size
     config = synthesis.SynthesisConfig(**overrides)
@@ -352,14 +354,15 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
         lines += [
             "(b) end to end: ok = exact FC & penetration < 1 mm & contact distance < 2 mm; "
             "valid = holds in MuJoCo",
-            f"{'hand':<13}{'object':<26}{'seed':>5}{'N':>5}{'steps':>8}{'FC':>5}{'ok':>5}{'valid':>6}"
+            f"{'hand':<13}{'object':<26}{'fc s/p':>16}{'seed':>5}{'N':>5}{'steps':>8}{'FC':>5}{'ok':>5}{'valid':>6}"
             f"{'wall s':>8}{'1-time s':>9}{'ok/min':>8}{'ok/min*':>8}{'valid/min*':>11}"
             f"{'H bits':>7}{'PCA1':>6}{'held raw':>9}{'<1mm':>6}{'held|ok':>8}{'plan raw':>9}{'plan|ok':>8}",
-            "-" * 168,
+            "-" * 184,
         ]
         for r in e2e:
             lines.append(
-                f"{_hand_label(r):<13}{r['object'].replace('.obj', '')[:25]:<26}{r.get('seed', 0):>5}{r['num']:>5}{str(r['steps']) + '+' + str(r.get('polish_steps', 0)):>8}"
+                f"{_hand_label(r):<13}{r['object'].replace('.obj', '')[:25]:<26}"
+                f"{_arm_label(r.get('polish_fc'), r.get('search_fc'), r.get('mu')):>16}{r.get('seed', 0):>5}{r['num']:>5}{str(r['steps']) + '+' + str(r.get('polish_steps', 0)):>8}"
                 f"{r['fc_exact']:>5}{r['status_ok']:>5}{_fmt(r['valid'], 'd'):>6}"
                 f"{r['wall_s']:>8.0f}{r['build_s'] + r['compile_est_s']:>9.0f}"
                 f"{r['ok_per_min']:>8.1f}{r['ok_per_min_steady']:>8.1f}"
@@ -371,7 +374,7 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
                 f"{_fmt(r.get('raw_success_rate_plan'), '.0%'):>9}"
                 f"{_fmt(r.get('success_rate_status_ok_plan'), '.0%'):>8}")
         lines += [
-            "-" * 168,
+            "-" * 184,
             "held raw: share of all candidates (before any filtering) that hold in MuJoCo "
             "(issue 5's success rate); <1mm: held and MuJoCo's penetration at the grasp "
             "< 1 mm; held|ok: share of the ok ones. plan raw / plan|ok (--squeeze both): the same "
@@ -392,7 +395,13 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
 
 def _arm(r: dict) -> tuple:
     return (_hand_label(r), r["object"].replace(".obj", ""), r["num"], r.get("polish_fc"),
-            r.get("search_fc"))
+            r.get("search_fc"), r.get("mu"))
+
+
+def _arm_label(pfc, sfc, mu) -> str:
+    """The arm's settings that differ from the config (fc search/polish, mu), '-' = default."""
+    s = f"{_fmt(sfc, 'g')}/{_fmt(pfc, 'g')}"
+    return s if mu is None else f"{s} mu{mu:g}"
 
 
 def seed_summary(e2e: list[dict]) -> list[str]:
@@ -412,9 +421,9 @@ def seed_summary(e2e: list[dict]) -> list[str]:
 
     out = ["", "(c) over seeds: mean +- standard deviation of the per-seed rows; pooled: "
            "all candidates of the arm, +- one binomial standard error",
-           f"{'hand':<13}{'object':<26}{'N':>5}{'fc s/p':>12}{'seeds':>6}{'held raw':>18}"
+           f"{'hand':<13}{'object':<26}{'N':>5}{'fc s/p':>16}{'seeds':>6}{'held raw':>18}"
            f"{'pooled held':>18}{'status ok':>16}{'ok/min*':>16}", "-" * 130]
-    for (hand, obj, n, pfc, sfc), rows in arms.items():
+    for (hand, obj, n, pfc, sfc, mu), rows in arms.items():
         held = [r.get("raw_success_rate") for r in rows]
         if any(h is None for h in held):
             pooled = "-"
@@ -423,7 +432,7 @@ def seed_summary(e2e: list[dict]) -> list[str]:
             p_ = k / tot
             pooled = f"{p_:.1%} +- {np.sqrt(p_ * (1 - p_) / tot):.1%}"
         out.append(
-            f"{hand:<13}{obj[:25]:<26}{n:>5}{_fmt(sfc, 'g') + '/' + _fmt(pfc, 'g'):>12}"
+            f"{hand:<13}{obj[:25]:<26}{n:>5}{_arm_label(pfc, sfc, mu):>16}"
             f"{len(rows):>6}{ms([100 * h if h is not None else None for h in held], '.1f'):>18}"
             f"{pooled:>18}{ms([r['status_ok'] for r in rows], '.1f'):>16}"
             f"{ms([r['ok_per_min_steady'] for r in rows], '.1f'):>16}")
@@ -445,6 +454,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="force-closure weights of the search to compare in the same run (default: config)")
     p.add_argument("--polish-fc", type=float, nargs="+", default=[None],
                    help="force-closure weights of the polish to compare in the same run (default: config)")
+    p.add_argument("--mu", type=float, nargs="+", default=[None],
+                   help="friction coefficients of the synthesis (metric, exact checks, squeeze) "
+                        "to compare in the same run; physics validates at the protocol's 0.6 "
+                        "(default: config)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0],
                    help="synthesis seeds: several give independent samples of every row and a "
                         "mean +- standard deviation per arm (the optimization is chaotic: held "
@@ -489,17 +502,17 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_end_to_end:
         for hand in args.hands:
             for name in objects:
-                for seed, mesh, pfc, sfc in [(e, m, f, g) for e in args.seeds
-                                             for m in args.hand_mesh for f in args.polish_fc
-                                             for g in args.search_fc]:
-                    print(f"(b) {hand} ({mesh} mesh links, fc search {sfc} / polish {pfc}, "
+                for seed, mesh, pfc, sfc, mu in [(e, m, f, g, u) for e in args.seeds
+                                                 for m in args.hand_mesh for f in args.polish_fc
+                                                 for g in args.search_fc for u in args.mu]:
+                    print(f"(b) {hand} ({mesh} mesh links, fc search {sfc} / polish {pfc}, mu {mu}, "
                           f"seed {seed}) x {name}: {args.num} candidates x {args.steps} steps",
                           flush=True)
                     r = bench_end_to_end(hand, _object_path(name), args.num, args.steps,
                                          args.batch_size, args.entropy_bins, not args.no_validate,
                                          args.workers, args.squeeze, mesh, args.polish_steps, pfc,
-                                         sfc, seed)
-                    r["polish_fc"], r["search_fc"] = pfc, sfc
+                                         sfc, seed, mu)
+                    r["polish_fc"], r["search_fc"], r["mu"] = pfc, sfc, mu
                     print(f"  ok {r['status_ok']}/{r['num']}, valid {r['valid']}, "
                           f"held raw {r.get('raw_success_rate')}, wall {r['wall_s']:.0f} s", flush=True)
                     e2e.append(r)
