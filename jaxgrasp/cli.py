@@ -136,6 +136,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
     ]
     t_val = 0.0
     backend = _choose_backend(args.validate)
+    _note_mjx_on_cpu(backend)
     if backend is not None:
         from . import validate
 
@@ -188,6 +189,19 @@ def _choose_backend(choice: str) -> str | None:
     import jax
 
     return "mjx" if jax.default_backend() in ("gpu", "tpu") else "mujoco"
+
+
+def _note_mjx_on_cpu(backend: str | None) -> None:
+    """MJX on a CPU is correct but far slower than the C backend: say so up front."""
+    if backend != "mjx":
+        return
+    import jax
+
+    if jax.default_backend() == "cpu":
+        print("note: --backend mjx on a CPU is slow: on 2 cores a Menagerie Allegro "
+              "grasp takes ~80 s in MJX against ~0.1 s with --backend mujoco "
+              "(experiments/bench_validation.py); MJX pays off on an accelerator",
+              file=sys.stderr)
 
 
 def _versions() -> dict[str, str]:
@@ -244,6 +258,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         print(f"note: starting over; {partial} holds an interrupted validation "
               "(--resume continues it)", file=sys.stderr)
         os.unlink(partial)
+    _note_mjx_on_cpu(args.backend)
     grasps = validate.validate_grasps(grasps, backend=args.backend, progress=not args.quiet,
                                       convex_method=method, settle_exit=args.settle_exit,
                                       checkpoint=partial)

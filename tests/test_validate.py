@@ -395,3 +395,16 @@ def test_interrupted_validation_resumes_from_its_checkpoint(tmp_path, monkeypatc
     ck.write_bytes(b"junk")
     with pytest.raises(ValueError, match="could not read validation checkpoint"):
         validate_grasps(gs, workers=1, checkpoint=ck)
+
+
+def test_cli_notes_that_mjx_on_a_cpu_is_slow(capsys):
+    import jax
+
+    from jaxgrasp.cli import _note_mjx_on_cpu
+
+    _note_mjx_on_cpu("mujoco")
+    _note_mjx_on_cpu(None)
+    assert capsys.readouterr().err == ""
+    _note_mjx_on_cpu("mjx")
+    err = capsys.readouterr().err
+    assert ("--backend mujoco" in err) == (jax.default_backend() == "cpu")
