@@ -58,6 +58,10 @@ def _add_synthesize(sub: Any) -> None:
                    help="how the hand's mesh links are optimized: their bounding box/"
                         "capsule/sphere, or a 32-plane polytope around their convex hull "
                         "(closer to what MuJoCo collides; better on Shadow, worse on LEAP)")
+    p.add_argument("--allow-open", action="store_true",
+                   help="accept a mesh that is not watertight after repair. Implied with "
+                        "--collision hull (the default), where the object is its convex "
+                        "hull and the raw mesh's inside/outside does not matter")
     p.add_argument("--out", default="grasps.npz", help="output .npz (JSON sidecar beside it)")
     p.add_argument("--validate", choices=["auto", "mujoco", "mjx", "none"], default="auto",
                    help="physics validation backend (auto: MJX on an accelerator, MuJoCo C on CPU)")
@@ -94,7 +98,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
     overrides["hand_mesh"] = args.hand_mesh
     config = SynthesisConfig(**overrides)
     t0 = time.time()
-    obj = geometry.load_object(args.object, scale=args.scale)
+    obj = _load_object(args)
     partial = args.out + ".partial.npz"
     if os.path.exists(partial) and not args.resume:
         print(f"note: starting over; {partial} holds an interrupted run "
@@ -179,6 +183,22 @@ def _object_path_for_file(spec: str) -> str:
     """Mesh files are stored by absolute path; built-in names and primitive specs as
     given (`jaxgrasp.geometry.load_object` and the validation scene accept both)."""
     return os.path.abspath(spec) if os.path.isfile(spec) else spec
+
+
+def _load_object(args: argparse.Namespace):
+    """The synthesis object. An open (non-watertight) mesh is accepted with
+    ``--allow-open``, or with ``--collision hull``, where only its convex hull is used."""
+    from . import geometry
+
+    try:
+        return geometry.load_object(args.object, scale=args.scale, allow_open=args.allow_open)
+    except geometry.ObjectError as e:
+        if "not watertight" not in str(e) or args.collision != "hull":
+            raise
+    print(f"note: {args.object!r} is not watertight; using it anyway, since with "
+          "--collision hull the grasps are optimized and validated against its convex hull",
+          file=sys.stderr)
+    return geometry.load_object(args.object, scale=args.scale, allow_open=True)
 
 
 def _choose_backend(choice: str) -> str | None:

@@ -251,6 +251,34 @@ def test_cli_bad_input_is_a_clear_error(argv, message, tmp_path, capsys):
     assert not os.path.exists(tmp_path / "x.npz")
 
 
+def test_cli_accepts_an_open_mesh_where_only_its_hull_is_used(tmp_path, capsys):
+    """An open scan (here a cup without its top ring) is refused where its inside/outside
+    is used (``--collision mesh``) with the flag that accepts it named, and accepted with
+    a note under ``--collision hull`` (the default), as is the validation scene."""
+    import argparse
+
+    import trimesh
+
+    from jaxgrasp.cli import _load_object
+    from jaxgrasp.validate import build_scene
+
+    cup = trimesh.creation.annulus(r_min=0.03, r_max=0.035, height=0.09, sections=24)
+    top = np.all(cup.vertices[cup.faces][:, :, 2] > 0.0449, axis=1)
+    path = str(tmp_path / "open_cup.obj")
+    trimesh.Trimesh(cup.vertices, cup.faces[~top], process=False).export(path)
+    args = lambda **kw: argparse.Namespace(  # noqa: E731
+        **{"object": path, "scale": 1.0, "allow_open": False, "collision": "hull", **kw})
+    with pytest.raises(geometry.ObjectError, match="--allow-open"):
+        _load_object(args(collision="mesh"))
+    assert capsys.readouterr().err == ""
+    obj = _load_object(args())
+    assert "not watertight" in capsys.readouterr().err
+    assert obj.kind == "mesh"
+    assert _load_object(args(collision="mesh", allow_open=True)).kind == "mesh"
+    assert capsys.readouterr().err == ""
+    assert build_scene("parallel_jaw", path).model.nbody > 2
+
+
 def test_closed_loop_hands_are_flagged():
     """Loops the energy cannot enforce (welds) get a warning that says synthesis leaves
     them open; open trees, joint equalities and body connects (enforced by the

@@ -115,7 +115,7 @@ def process_mesh(v, f, *, scale: float, allow_open: bool, what: str):
     diag = float(np.linalg.norm(used.max(0) - used.min(0)))
     if diag > MAX_DIAGONAL:
         hint = (
-            "it looks like millimetres: pass scale=0.001"
+            "it looks like millimetres: pass scale=0.001 (--scale 0.001 on the command line)"
             if diag * 1e-3 <= MAX_DIAGONAL
             else "pass a scale that brings it to metres"
         )
@@ -157,7 +157,8 @@ def process_mesh(v, f, *, scale: float, allow_open: bool, what: str):
             f"{what}: the mesh is not watertight ({n_open} edges do not have exactly two "
             "faces, still after merging vertices and filling holes), so inside and outside "
             "are undefined. Close it in a mesh editor (e.g. Blender: Mesh > Clean Up > Fill "
-            "Holes, or a remesh / voxel remesh), or pass allow_open=True to use it anyway "
+            "Holes, or a remesh / voxel remesh), or pass allow_open=True (--allow-open on the "
+            "command line; implied there with --collision hull) to use it anyway "
             "(then the sign of the distance is unreliable near holes)"
         )
     vv = np.asarray(mesh.vertices, dtype=np.float64)

@@ -175,8 +175,10 @@ def build_scene(
     path = resolve_hand_spec(hand)
     from ..geometry import convex_pieces, load_object
 
-    # A small SDF grid: physics needs only the mesh and its convex pieces.
-    shape = load_object(obj, scale=obj_scale, sdf_resolution=16, num_surface_points=16)
+    # A small SDF grid: physics needs only the mesh and its convex pieces, so an open
+    # mesh is fine here (its inside/outside is never used).
+    shape = load_object(obj, scale=obj_scale, sdf_resolution=16, num_surface_points=16,
+                        allow_open=True)
     try:
         hand_spec = mujoco.MjSpec.from_file(path)
     except ValueError as e:
