@@ -408,3 +408,16 @@ def test_cli_notes_that_mjx_on_a_cpu_is_slow(capsys):
     _note_mjx_on_cpu("mjx")
     err = capsys.readouterr().err
     assert ("--backend mujoco" in err) == (jax.default_backend() == "cpu")
+
+
+def test_scene_options_are_the_protocols_whatever_the_hand_sets(capfd):
+    """Menagerie's MJX Shadow sets solver iterations 1 / line search 4 (LEAP impratio
+    100): the scene runs MuJoCo's defaults and the protocol's options, and attaching the
+    hand does not make MuJoCo warn about the conflict."""
+    path = os.path.join(os.environ["MENAGERIE_ROOT"], "shadow_hand", "mjx", "right_hand.xml")
+    assert mujoco.MjModel.from_xml_path(path).opt.iterations == 1
+    capfd.readouterr()
+    m = build_scene(path, "sphere:0.03").model
+    assert (m.opt.iterations, m.opt.ls_iterations) == (100, 50)
+    assert (m.opt.timestep, m.opt.impratio) == (0.004, 10.0)
+    assert "conflict" not in "".join(capfd.readouterr())

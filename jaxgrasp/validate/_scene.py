@@ -213,10 +213,15 @@ def build_scene(
     root.inertia = [1e-7, 1e-7, 1e-7]
     root.explicitinertial = True
     frame = root.add_frame()
-    # The protocol's options rule the scene; aligning the hand's own (LEAP sets
-    # impratio 100) keeps MuJoCo's attach from warning that it kept the parent's.
-    for name in ("timestep", "impratio", "cone", "integrator", "noslip_iterations"):
-        setattr(hand_spec.option, name, getattr(opt, name))
+    # The protocol's options rule the scene; aligning every option of the hand's own
+    # (LEAP sets impratio 100, Menagerie's MJX Shadow iterations 1) keeps MuJoCo's
+    # attach from warning that it kept the parent's.
+    for name in dir(opt):
+        if not name.startswith("_"):
+            try:
+                setattr(hand_spec.option, name, getattr(opt, name))
+            except (AttributeError, TypeError):  # read-only or not settable: harmless
+                pass
     spec.attach(hand_spec, prefix=HAND_PREFIX, frame=frame)
     weld = spec.add_equality(
         name="wrist_weld",
