@@ -37,6 +37,19 @@ __all__ = [
 _ASSET_DIR = os.path.join(os.path.dirname(__file__), "assets", "hands")
 
 
+def _has_joints_below(m: Any, body: int, skip: int) -> bool:
+    """Whether any joint other than ``skip`` sits on ``body`` or a descendant of it."""
+    for jj in range(m.njnt):
+        if jj == skip:
+            continue
+        b = int(m.jnt_bodyid[jj])
+        while b > 0 and b != body:
+            b = int(m.body_parentid[b])
+        if b == body:
+            return True
+    return False
+
+
 class HandSpecError(ValueError):
     """A hand specification or MJCF that jaxgrasp cannot turn into a `HandModel`."""
 
@@ -395,11 +408,19 @@ def hand_from_mujoco(model: Any, *, name: str = "hand", source: str = "MjModel")
         t = int(m.jnt_type[j])
         if t in (int(jt.mjJNT_FREE), int(jt.mjJNT_BALL)):
             kind = "free" if t == int(jt.mjJNT_FREE) else "ball"
+            b = int(m.jnt_bodyid[j])
+            if kind == "free" and not _has_joints_below(m, b, j):
+                fix = ("It is a body of its own (a scene's object?): pass the hand's own "
+                       "MJCF, not a scene that includes it (e.g. Menagerie's "
+                       "'right_hand', not 'scene_right').")
+            else:
+                fix = ("Load the hand MJCF without the free-floating base (jaxgrasp "
+                       "supplies the wrist pose)." if kind == "free" else
+                       "Replace it by hinges, or weld it in the MJCF.")
             raise HandSpecError(
                 f"{source}: joint {nm(obj.mjOBJ_JOINT, j, 'joint')!r} (body "
-                f"{nm(obj.mjOBJ_BODY, int(m.jnt_bodyid[j]), 'body')!r}) is a {kind} joint; "
-                "jaxgrasp hands have hinge and slide joints only. Load the hand MJCF "
-                "without the free-floating base (jaxgrasp supplies the wrist pose)."
+                f"{nm(obj.mjOBJ_BODY, b, 'body')!r}) is a {kind} joint; "
+                f"jaxgrasp hands have hinge and slide joints only. {fix}"
             )
     if m.nmocap:
         raise HandSpecError(f"{source}: mocap bodies are not supported in a hand model")

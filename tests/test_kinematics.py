@@ -473,8 +473,20 @@ def test_free_joint_and_no_joint_errors(tmp_path):
         '<mujoco><worldbody><body name="base"><freejoint name="float"/>'
         '<geom size="0.1"/></body></worldbody></mujoco>'
     )
-    with pytest.raises(HandSpecError, match="'float'.*free joint"):
-        jg.load_hand(str(free))
+    with pytest.raises(HandSpecError, match="'float'.*free joint.*own MJCF, not a scene"):
+        jg.load_hand(str(free))  # a free body with no joints below: a scene's object
+    finger = ('<body name="f"><joint name="j" axis="0 1 0" range="0 1"/>'
+              '<geom type="capsule" fromto="0 0 0 0 0 .05" size=".01"/></body>')
+    based = tmp_path / "based.xml"
+    based.write_text(f'<mujoco><worldbody><body name="palm"><freejoint name="float"/>'
+                     f'<geom size="0.04"/>{finger}</body></worldbody></mujoco>')
+    with pytest.raises(HandSpecError, match="'float'.*free joint.*free-floating base"):
+        jg.load_hand(str(based))
+    ball = tmp_path / "ball.xml"
+    ball.write_text(f'<mujoco><worldbody><body name="palm"><joint name="b" type="ball"/>'
+                    f'<geom size="0.04"/>{finger}</body></worldbody></mujoco>')
+    with pytest.raises(HandSpecError, match="'b'.*ball joint.*hinges"):
+        jg.load_hand(str(ball))
     nojoint = tmp_path / "nojoint.xml"
     nojoint.write_text('<mujoco><worldbody><body><geom size="0.1"/></body></worldbody></mujoco>')
     with pytest.raises(HandSpecError, match="no joints"):
