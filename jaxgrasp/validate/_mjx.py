@@ -22,9 +22,9 @@ under vmap every environment runs as many iterations as the slowest one). CG at
 30 / 20 agreed on 62% and ran 3x longer (48 s vs 15.5 s); CG at 100 / 50 agreed on 100%
 at 14x. On a mesh hand the solver is the cost: one vmapped ``mjx.step`` of the
 Menagerie Allegro + soup-can scene (21 pairs, 76 contacts, 326 constraint rows) took
-201 ms for 6 environments, ``mjx.collision`` 9 ms of it, and the cost grows linearly
-with the batch (6 -> 48 environments: 39 -> 44 ms each), so larger chunks do not
-amortize it on a CPU.
+201-205 ms for 6 environments, ``mjx.collision`` 9-11 ms of it, and the cost per
+environment stays flat with the batch (48 environments: 31-44 ms each, two runs), so
+larger chunks do not amortize it on a CPU (experiments/mjx_cost.py).
 Chunks default to 16 grasps (96 environments): one chunk of 45 grasps (270
 environments) ran far slower than five chunks of 10 on this CPU, not yet explained.
 One `mjx.step` call site: the closing phase runs in each of the 6 direction
