@@ -32,6 +32,7 @@ __all__ = [
     "builtin_hands",
     "load_hand",
     "hand_from_mujoco",
+    "servo_stiffness",
 ]
 
 _ASSET_DIR = os.path.join(os.path.dirname(__file__), "assets", "hands")
@@ -189,6 +190,25 @@ class HandModel:
             f"n_bodies={self.n_bodies}, n_sites={len(self.site_names)}, "
             f"actuators={len(self.actuators)}, couplings={len(self.couplings)})"
         )
+
+
+def servo_stiffness(hand: HandModel) -> np.ndarray:
+    """(n_joints,) position-servo stiffness each joint sees, N m/rad (1 where no position
+    actuator acts): ``kp gear^2`` of a joint actuator, ``kp (gear c_j)^2`` of a coupling
+    (tendon) actuator on each joint it moves, summed. The diagonal of the servos' joint
+    stiffness ``K_p``: joint offset ``dq = K_p^-1 tau`` makes the servos apply ``tau``.
+    """
+    kp = np.zeros(hand.n_joints)
+    for a in hand.actuators:
+        if a.kind != "position":
+            continue
+        if a.transmission == "joint":
+            kp[a.target] += a.kp * a.gear**2
+        else:
+            c = hand.couplings[a.target]
+            for j, coef in zip(c.joints, c.coef):
+                kp[j] += a.kp * (a.gear * coef) ** 2
+    return np.where(kp > 0, kp, 1.0)
 
 
 def _lookup(item: int | str, names: tuple[str, ...], what: str) -> int:

@@ -68,7 +68,7 @@ from .energy import (
     energy_terms,
     total_energy,
 )
-from .hand import HandModel, load_hand
+from .hand import HandModel, load_hand, servo_stiffness
 from .kinematics import forward_kinematics, point_jacobians_at
 
 __all__ = [
@@ -654,21 +654,6 @@ def _final_terms(problem, state: GraspBatch, weights: EnergyWeights):
     return terms, x, -n_out, jnp.maximum(pen_h, pen_o)
 
 
-def _joint_gains(hand: HandModel) -> np.ndarray:
-    """Position-servo stiffness seen by each joint (1 where no position actuator acts)."""
-    kp = np.zeros(hand.n_joints)
-    for a in hand.actuators:
-        if a.kind != "position":
-            continue
-        if a.transmission == "joint":
-            kp[a.target] += a.kp * a.gear**2
-        else:
-            c = hand.couplings[a.target]
-            for j, coef in zip(c.joints, c.coef):
-                kp[j] += a.kp * (a.gear * coef) ** 2
-    return np.where(kp > 0, kp, 1.0)
-
-
 def _squeeze_forces(problem, x, n_in, config) -> np.ndarray:
     """(B, K, 3) world contact forces of the squeeze: the most robust internal force
     (`analysis.internal_force`: zero net wrench, deepest in the friction cones) scaled to
@@ -706,7 +691,7 @@ def _pregrasp_and_squeeze(problem, state, x, n_in, config):
     T = np.asarray(state.T_world_root())
     q_pre = np.empty_like(q)
     q_sq = np.empty_like(q)
-    kp = _joint_gains(hand)
+    kp = servo_stiffness(hand)
     lower, upper = np.asarray(hand.joint_lower), np.asarray(hand.joint_upper)
     f_sq = _squeeze_forces(problem, np.asarray(x, np.float64), np.asarray(n_in, np.float64), config)
     # One batched call (bodies are data): a per-grasp contact_jacobians with static
