@@ -73,7 +73,8 @@ def _add_synthesize(sub: Any) -> None:
                    help="squeeze targets: 'plan' = the planned internal force through the "
                         "servo gains (J^T f / kp); 'servo' adds the joint motion the hand's "
                         "servos need to reach the contacts, measured by rolling out the "
-                        "approach in MuJoCo (jaxgrasp.validate.servo_squeeze)")
+                        "approach in MuJoCo, and puts the internal force where the links "
+                        "touch there (jaxgrasp.validate.servo_squeeze)")
     p.add_argument("--keep-all", action="store_true",
                    help="write every candidate with its labels, not only those that pass")
     p.add_argument("--picture", default=None,

@@ -6,11 +6,14 @@ from __future__ import annotations
 import dataclasses
 import os
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 
-from jaxgrasp.hand import load_hand
+from jaxgrasp import analysis, contact
+from jaxgrasp.hand import load_hand, servo_stiffness
 from jaxgrasp.io import GraspSet
 from jaxgrasp.validate import build_scene, grasps_by_closing, make_plan, servo_squeeze
 from jaxgrasp.validate._mujoco import _drive, _reset
@@ -40,10 +43,10 @@ def _touching_bodies(scene, qpos) -> list[int]:
     return sorted(out)
 
 
-def _free_gaps(scene, gs, i, joints_target, bodies) -> np.ndarray:
+def _free_state(scene, gs, i, joints_target):
     """Independent measurement: roll out the protocol's approach towards
-    ``joints_target`` with the object far away, then the MuJoCo distance of each body's
-    collision geoms to the object placed as in the file."""
+    ``joints_target`` with the object far away; return the kinematic state with the
+    joints where the servos stopped and the wrist and the object placed as in the file."""
     m = scene.model
     d, dk = mujoco.MjData(m), mujoco.MjData(m)
     tgt = gs.grasp_qpos[[i]].copy()
@@ -57,14 +60,22 @@ def _free_gaps(scene, gs, i, joints_target, bodies) -> np.ndarray:
                            gs.squeeze_qpos[[i]], gs.obj_pose[[i]]).grasp_qpos[0]
     dk.qpos[scene.hand_qadr] = d.qpos[scene.hand_qadr]
     mujoco.mj_forward(m, dk)
-    names = load_hand(scene.hand).body_names
-    out = []
-    for b in bodies:
-        bid = m.body("hand/" + names[b]).id
-        geoms = [g for g in scene.hand_geoms.tolist() if m.geom_bodyid[g] == bid]
-        out.append(min(mujoco.mj_geomDistance(m, dk, g, o, 0.05, None)
-                       for g in geoms for o in scene.obj_geoms.tolist()))
-    return np.array(out)
+    return dk
+
+
+def _body_geoms(scene, b) -> list[int]:
+    m = scene.model
+    bid = m.body("hand/" + load_hand(scene.hand).body_names[b]).id
+    return [g for g in scene.hand_geoms.tolist() if m.geom_bodyid[g] == bid]
+
+
+def _free_gaps(scene, gs, i, joints_target, bodies) -> np.ndarray:
+    """The MuJoCo distance of each body's collision geoms to the object in `_free_state`."""
+    m = scene.model
+    dk = _free_state(scene, gs, i, joints_target)
+    return np.array([min(mujoco.mj_geomDistance(m, dk, g, o, 0.05, None)
+                         for g in _body_geoms(scene, b) for o in scene.obj_geoms.tolist())
+                     for b in bodies])
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +95,7 @@ def power_grasp():
 
 def test_servo_squeeze_closes_the_gap_the_servos_leave(power_grasp):
     gs, scene, bodies = power_grasp
-    out = servo_squeeze(gs)
+    out = servo_squeeze(gs, forces="planned")
     # Only the squeeze's joints move; the file's grasp and pre-grasp keep their meaning.
     np.testing.assert_array_equal(out.pregrasp_qpos, gs.pregrasp_qpos)
     np.testing.assert_array_equal(out.grasp_qpos, gs.grasp_qpos)
@@ -118,6 +129,60 @@ def test_servo_squeeze_bad_input_says_what_to_fix(power_grasp):
         servo_squeeze(dataclasses.replace(gs, extras={"contact_body": np.array([3])}))
     with pytest.raises(ValueError, match="iters"):
         servo_squeeze(gs, iters=0)
+    with pytest.raises(ValueError, match="'measured' or 'planned'"):
+        servo_squeeze(gs, forces="plan")
+    with pytest.raises(ValueError, match="positive"):
+        servo_squeeze(gs, squeeze_force=0.0)
+
+
+def test_measured_squeeze_is_an_internal_force_where_the_links_touch(power_grasp):
+    """The default squeeze: the servos' joint offset from the corrected approach target
+    applies an internal force (zero net wrench, mean normal force 3 N) at the points
+    where MuJoCo's geoms of the contact links are nearest the object after that
+    approach, measured here independently."""
+    gs, scene, bodies = power_grasp
+    planned = servo_squeeze(gs, forces="planned")
+    out = servo_squeeze(gs)
+    assert out.meta["servo_squeeze"]["forces"] == "measured"
+    assert out.extras["servo/measured"].tolist() == [True]
+    np.testing.assert_array_equal(out.grasp_qpos, gs.grasp_qpos)
+    np.testing.assert_array_equal(out.extras["servo/gap"], planned.extras["servo/gap"])
+    hand = load_hand("allegro")
+    lo, hi = np.asarray(hand.joint_lower), np.asarray(hand.joint_upper)
+    # Both squeezes share the corrected approach target (unclipped here).
+    target = planned.squeeze_qpos[0, 7:] - gs.squeeze_qpos[0, 7:] + gs.grasp_qpos[0, 7:]
+    assert np.all((target > lo) & (target < hi))
+    m = scene.model
+    dk = _free_state(scene, gs, 0, target)
+    x, n, J = [], [], []
+    for b in bodies:
+        best = (np.inf, None)
+        for g in _body_geoms(scene, b):
+            for o in scene.obj_geoms.tolist():
+                fr = np.zeros(6)
+                dist = mujoco.mj_geomDistance(m, dk, g, o, 0.05, fr)
+                if dist < best[0]:
+                    best = (dist, fr)
+        dist, fr = best
+        assert abs(dist) < 2e-3  # every contact link touches after the corrected approach
+        v = (fr[3:] - fr[:3]) * np.sign(dist)
+        jp = np.zeros((3, m.nv))
+        mujoco.mj_jac(m, dk, jp, None, fr[:3], m.body("hand/" + hand.body_names[b]).id)
+        x.append(fr[3:])
+        n.append(v / np.linalg.norm(v))
+        J.append(jp[:, scene.hand_dadr])
+    x, n, J = np.array(x), np.array(n), np.array(J)
+    f, t = analysis.internal_force(x[None], n[None], 0.6)
+    assert t[0] > 0 and out.extras["servo/force_margin"][0] == pytest.approx(t[0], rel=1e-6)
+    with jax.enable_x64(True):
+        R = np.asarray(contact.contact_rotations(jnp.asarray(n)))
+    fw = np.einsum("kij,kj->ki", R, f[0]) * (3.0 * len(x))  # world forces on the object
+    assert np.einsum("ki,ki->k", fw, n).mean() == pytest.approx(3.0)
+    np.testing.assert_allclose(fw.sum(0), 0, atol=1e-6)
+    np.testing.assert_allclose(np.cross(x - x.mean(0), fw).sum(0), 0, atol=1e-7)
+    tau = np.einsum("kin,ki->n", J, fw)
+    np.testing.assert_allclose(out.squeeze_qpos[0, 7:],
+                               np.clip(target + tau / servo_stiffness(hand), lo, hi), atol=1e-6)
 
 
 def test_servo_squeeze_batched_equals_one_by_one(power_grasp):

@@ -20,9 +20,25 @@ protocol's approach in C MuJoCo with the object moved out of reach, take the joi
 configuration the servos reach, measure each contact link's distance to the object there
 (``mj_geomDistance`` on the scene's collision geoms), and step the approach target by the
 least-squares joint motion that closes every gap along its normal (the pseudo-inverse of
-the stacked normal rows of ``mj_jac`` at the closest points). The squeeze becomes
-``squeeze_qpos + (target - grasp_qpos)``; the pre-grasp, the grasp and the wrist are
-unchanged, so the penetration reported at the grasp keeps its meaning.
+the stacked normal rows of ``mj_jac`` at the closest points). The pre-grasp, the grasp and the wrist are unchanged, so the penetration reported at the
+grasp keeps its meaning.
+
+The squeeze's force is then put where the links really touch (``forces="measured"``, the
+default). The planned contact points are candidates on the links, 3-4 mm (median; p90
+7-11 mm) from where MuJoCo's collision geoms are nearest the object, with normals 3-6
+degrees apart (median; p90 14-23), so the planned internal force is not internal there.
+After the corrected approach, the links' closest points (``mj_geomDistance``) become the
+contacts, and the squeeze is ``target + K_p^-1 J^T f`` with ``f`` the most robust internal
+force on them (`jaxgrasp.analysis.internal_force`, the rule synthesis uses), with the
+file's mean normal force. Where they admit no internal force (``servo/force_margin`` <= 0,
+12% of the grasps measured below; they held 11% in physics against 75% for the rest),
+the planned squeeze is kept, shifted as with ``forces="planned"``: ``squeeze_qpos +
+(target - grasp_qpos)``. Measured with `experiments/squeeze_forces.py --synthesize` (1,344
+grasps: Menagerie Allegro, Shadow, LEAP on the soup can and the mustard bottle, three
+seeds), held raw planned -> measured: pooled 67.6 -> 69.6% (grasps held by only one of
+the two: 31 planned, 57 measured; exact McNemar p = 0.007); Allegro 73.4 -> 76.6%,
+Shadow 56.0 -> 54.9% (15 vs 11, within noise), LEAP 67.7 -> 70.8%. It costs one more
+free approach per grasp (~12 ms).
 
 It needs the contact links of each grasp (``contact_body``, written by
 `jaxgrasp.synthesis.synthesize`'s output and the CLI).
@@ -80,13 +96,18 @@ def _free_approach(scene, plan, d) -> None:
     _drive(scene, plan, 0, d, range(scene.protocol.n_waypoints))
 
 
-def _gaps(scene, dk, bodies, link_geoms, hdof):
-    """(gaps (k,), normal rows (k, n)) of the contact links in the kinematic state dk."""
+def _closest(scene, dk, bodies, link_geoms, hdof):
+    """The contact links' closest approach to the object in the kinematic state dk.
+
+    Returns (gaps (k,), object points (k, 3), inward normals (k, 3) (hand -> object),
+    point Jacobians (k, 3, n) of the hand points over the hand's joints) for the links
+    within `_MAX_GAP`.
+    """
     import mujoco
 
     m = scene.model
     obj = scene.obj_geoms.tolist()
-    gaps, rows = [], []
+    gaps, pts, nrm, jac = [], [], [], []
     for b in bodies:
         best, fr_best = np.inf, None
         for g in link_geoms.get(int(b), []):
@@ -95,8 +116,8 @@ def _gaps(scene, dk, bodies, link_geoms, hdof):
                 dist = mujoco.mj_geomDistance(m, dk, g, o, 2 * _MAX_GAP, fr)
                 if dist < best:
                     best, fr_best = dist, fr.copy()
-        if fr_best is None or not np.isfinite(best) or best > _MAX_GAP:
-            continue
+        if fr_best is None or not np.isfinite(best) or best >= _MAX_GAP:
+            continue  # (mj_geomDistance returns its distmax for anything farther)
         n = fr_best[3:] - fr_best[:3]  # hand point -> object point
         nn = np.linalg.norm(n)
         if nn < 1e-12:
@@ -105,8 +126,42 @@ def _gaps(scene, dk, bodies, link_geoms, hdof):
         jp = np.zeros((3, m.nv))
         mujoco.mj_jac(m, dk, jp, None, fr_best[:3], int(b))
         gaps.append(best)
-        rows.append(n @ jp[:, hdof])
-    return np.asarray(gaps), np.asarray(rows).reshape(len(rows), len(hdof))
+        pts.append(fr_best[3:])
+        nrm.append(n)
+        jac.append(jp[:, hdof])
+    k, n_dof = len(gaps), len(hdof)
+    return (np.asarray(gaps), np.asarray(pts).reshape(k, 3), np.asarray(nrm).reshape(k, 3),
+            np.asarray(jac).reshape(k, 3, n_dof))
+
+
+def _measured_squeeze(x, n_in, J, kp, mu, force, torsion):
+    """Joint offset (n,) at which the servos apply the most robust internal force on the
+    measured contacts (x, n_in (k, 3), hand-point Jacobians J (k, 3, n)) with a mean
+    normal force of ``force``, and that force's cone margin t* (-inf: none exists).
+    The rule of `jaxgrasp.synthesis` (soft-finger contacts below 3 contacts), applied to
+    where MuJoCo's collision geometry touches instead of the planned contact points."""
+    from .. import analysis, contact
+
+    k = len(x)
+    if k < 2:
+        return None, -np.inf
+    model = "soft_finger" if k < 3 else "point_friction"
+    gamma = torsion if model == "soft_finger" else None
+    f, t = analysis.internal_force(x[None], n_in[None], mu, model=model, gamma=gamma)
+    t = float(t[0])
+    if not (np.isfinite(t) and t > 0 and np.all(np.isfinite(f))):
+        return None, t if np.isfinite(t) else -np.inf
+    R = _frames(n_in, contact)
+    fw = np.einsum("kij,kj->ki", R, f[0][:, :3]) * (k * force)  # world forces on the object
+    return np.einsum("kin,ki->n", J, fw) / kp, t
+
+
+def _frames(n_in, contact):
+    import jax
+    import jax.numpy as jnp
+
+    with jax.enable_x64(True):
+        return np.asarray(contact.contact_rotations(jnp.asarray(n_in, jnp.float64)))
 
 
 def servo_squeeze(
@@ -115,6 +170,9 @@ def servo_squeeze(
     iters: int = 2,
     convex_method: str = "hull",
     noslip_iterations: int = 2,
+    forces: str = "measured",
+    mu: float | None = None,
+    squeeze_force: float | None = None,
 ) -> Any:
     """Return a copy of a `GraspSet` whose squeeze targets include the servo gap.
 
@@ -124,13 +182,25 @@ def servo_squeeze(
         iters: rollout + correction rounds per grasp (2 closes the measured gaps to
             ~0.3 mm mean; each costs one 100-step approach).
         convex_method, noslip_iterations: as for `validate_grasps` (the scene).
+        forces: where the squeeze's force comes from. ``"measured"`` (default): after
+            the corrected approach, the contact links' closest points to the object in
+            MuJoCo (``mj_geomDistance``) are the contacts; the squeeze is the corrected
+            target plus ``K_p^-1 J^T f`` of the most robust internal force on them
+            (`jaxgrasp.analysis.internal_force`, mean normal force ``squeeze_force``);
+            where they admit none (margin <= 0, fewer than 2 links near) the planned
+            squeeze is kept, shifted as with ``"planned"``. ``"planned"``: the file's
+            squeeze (planned contacts) shifted by the servo correction.
+        mu, squeeze_force: friction and mean normal force (N) of the measured squeeze
+            (default: the file's synthesis settings, else 0.6 and 3.0).
 
     Returns:
         A new `GraspSet`: ``squeeze_qpos`` changed (clipped to the joint limits),
         ``servo/gap`` (N,) the mean gap of the contact links after the uncorrected
-        approach (m; NaN where none was within 2 cm), stale ``valid/*`` labels dropped,
-        and ``meta["servo_squeeze"]``. Grasps with non-finite poses are left as they are
-        (gap NaN).
+        approach (m; NaN where none was within 2 cm), ``servo/force_margin`` (N,) the
+        internal-force cone margin t* on the measured contacts (-inf: none exists; NaN:
+        not measured), ``servo/measured`` (N,) whether the measured squeeze was used,
+        stale ``valid/*`` labels dropped, and ``meta["servo_squeeze"]``. Grasps with
+        non-finite poses are left as they are (gap NaN).
     """
     import mujoco
 
@@ -147,6 +217,14 @@ def servo_squeeze(
         )
     if iters < 1:
         raise ValueError(f"iters must be >= 1, got {iters}")
+    if forces not in ("measured", "planned"):
+        raise ValueError(f"forces must be 'measured' or 'planned', got {forces!r}")
+    settings = gs.meta.get("settings") or {}
+    mu = float(settings.get("mu", 0.6) if mu is None else mu)
+    squeeze_force = float(settings.get("squeeze_force", 3.0) if squeeze_force is None
+                          else squeeze_force)
+    if not (mu > 0 and squeeze_force > 0):
+        raise ValueError(f"mu and squeeze_force must be positive, got {mu}, {squeeze_force}")
     hand = load_hand(gs.hand)
     contact_body = np.asarray(gs.extras["contact_body"])
     N = len(gs)
@@ -159,6 +237,13 @@ def servo_squeeze(
     lo, hi = np.asarray(hand.joint_lower), np.asarray(hand.joint_upper)
     sq = gs.squeeze_qpos.copy()
     gap0 = np.full(N, np.nan)
+    margin = np.full(N, np.nan)
+    measured = np.zeros(N, bool)
+    if forces == "measured":
+        from ..hand import servo_stiffness
+        from ..synthesis import _TORSION
+
+        kp = servo_stiffness(hand)
     t0 = time.perf_counter()
     groups: dict[tuple[str, float], list[int]] = {}
     for i, (path, scale) in enumerate(zip(gs.obj_path, gs.obj_scale)):
@@ -181,7 +266,8 @@ def servo_squeeze(
             ref = make_plan(scene, gs.pregrasp_qpos[rows_i], gs.grasp_qpos[rows_i],
                             sq[rows_i], gs.obj_pose[rows_i])
             target = gs.grasp_qpos[i].copy()
-            for it in range(iters):
+            # iters corrections; the measured squeeze looks once more, after the last.
+            for it in range(iters + (forces == "measured")):
                 plan = ref if it == 0 else make_plan(
                     scene, gs.pregrasp_qpos[rows_i], target[None], sq[rows_i],
                     gs.obj_pose[rows_i])
@@ -189,19 +275,36 @@ def servo_squeeze(
                 dk.qpos[:] = ref.grasp_qpos[0]  # wrist and object as planned
                 dk.qpos[ha] = d.qpos[ha]  # joints where the servos stopped
                 mujoco.mj_forward(m, dk)
-                gaps, A = _gaps(scene, dk, bodies, link_geoms, hdof)
+                gaps, x, n_in, J = _closest(scene, dk, bodies, link_geoms, hdof)
                 if it == 0 and len(gaps):
                     gap0[i] = float(gaps.mean())
-                if not len(gaps) or not np.all(np.isfinite(d.qpos[ha])):
+                if not np.all(np.isfinite(d.qpos[ha])):
                     break
+                if it == iters:  # forces == "measured": at the corrected approach
+                    dq_f, margin[i] = _measured_squeeze(x, n_in, J, kp, mu, squeeze_force,
+                                                        _TORSION)
+                    if dq_f is not None:
+                        measured[i] = True
+                        sq[i, 7:] = np.clip(target[7:] + dq_f, lo, hi)
+                    break
+                if not len(gaps):
+                    break
+                A = np.einsum("ki,kin->kn", n_in, J)  # normal rows
                 dq = np.linalg.pinv(A, rcond=1e-3) @ gaps
                 target[7:] = np.clip(target[7:] + dq, lo, hi)
-            sq[i, 7:] = np.clip(sq[i, 7:] + (target[7:] - gs.grasp_qpos[i, 7:]), lo, hi)
+            if not measured[i]:
+                sq[i, 7:] = np.clip(sq[i, 7:] + (target[7:] - gs.grasp_qpos[i, 7:]), lo, hi)
     extras = {k: v for k, v in gs.extras.items() if not k.startswith("valid/")}
     extras["servo/gap"] = gap0
+    extras["servo/force_margin"] = margin
+    extras["servo/measured"] = measured
     meta = dict(gs.meta)
     meta["servo_squeeze"] = {
         "iters": int(iters),
+        "forces": forces,
+        "mu": mu,
+        "squeeze_force": squeeze_force,
+        "measured": int(measured.sum()),
         "mean_gap_before_m": float(np.nanmean(gap0)) if np.isfinite(gap0).any() else None,
         "seconds": time.perf_counter() - t0,
     }
