@@ -139,6 +139,8 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
          int((res["max_contact_distance"] < config.max_contact_distance).sum())),
         ("all of the above (status ok)", int((status == 0).sum())),
     ]
+    if "servo/measured" in grasps.extras:  # where the squeeze's force sits on MuJoCo's contacts
+        rows.append(("squeeze on measured contacts", int(grasps.extras["servo/measured"].sum())))
     t_val = 0.0
     backend = _choose_backend(args.validate)
     _note_mjx_on_cpu(backend)

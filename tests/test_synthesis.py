@@ -2,6 +2,7 @@
 
 import dataclasses
 import os
+import re
 
 import jax
 import jax.numpy as jnp
@@ -229,7 +230,11 @@ def test_cli_writes_a_grasp_file(tmp_path, capsys):
     # The default servo squeeze ran: its per-grasp gap and run record are in the file.
     assert gs.extras["contact_body"].shape == gs.extras["contact_idx"].shape
     assert gs.extras["servo/gap"].shape == (6,) and "servo_squeeze" in gs.meta
-    assert "exact force closure" in capsys.readouterr().out
+    assert gs.meta["servo_squeeze"]["forces"] == "measured"
+    out_text = capsys.readouterr().out
+    assert "exact force closure" in out_text
+    n_measured = int(gs.extras["servo/measured"].sum())
+    assert re.search(rf"squeeze on measured contacts\s+{n_measured}\b", out_text), out_text
     assert not os.path.exists(str(out) + ".partial.npz")  # the checkpoint goes on success
     assert gs.meta["resumed_chunks"] == []
 
