@@ -31,8 +31,9 @@ Choices (documented defaults; nothing is tuned per hand or per object):
   force (`jaxgrasp.analysis.internal_force`: zero net wrench on the object) with a mean
   normal force of ``squeeze_force`` newtons, ``dq = K_p^-1 J^T f`` (per-joint gains from
   the hand's actuators); plain normal forces where no internal force exists. The CLI then
-  adds the joint motion the servos need to reach the contacts
-  (`jaxgrasp.validate.servo_squeeze`, which reads the ``contact_body`` output).
+  adds the joint motion the servos need to reach the contacts and recomputes the force on
+  where MuJoCo's geoms of the contact links touch (`jaxgrasp.validate.servo_squeeze`,
+  which reads the ``contact_body`` output).
 * Physics-consistent geometry: a mesh object is optimized against the shape the
   validation collides with (``object_collision``, its hull by default), and penetration
   is measured at the hand primitives' cores and edges (`jaxgrasp.collision.CoreSamples`);
@@ -174,7 +175,10 @@ class SynthesisConfig:
     # 42 -> 45%, 69 -> 64% (unchanged within noise).
     polish_nearest_contacts: bool = True
     pregrasp_distance: float = 0.015
-    squeeze_force: float = 3.0  # N per contact (1 N and 8 N held fewer grasps in physics)
+    # N per contact: 1 N and 8 N held fewer grasps in physics; with the measured-contact
+    # servo squeeze, 2 / 3 / 4 N held 68.2 / 69.6 / 67.5% of 1,344 Allegro, Shadow and
+    # LEAP grasps (experiments/squeeze_forces.py files, same grasps).
+    squeeze_force: float = 3.0
     # Acceptance thresholds for the summary and the "ok" status.
     max_penetration: float = 1e-3
     max_contact_distance: float = 2e-3
