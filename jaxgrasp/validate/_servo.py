@@ -20,8 +20,8 @@ protocol's approach in C MuJoCo with the object moved out of reach, take the joi
 configuration the servos reach, measure each contact link's distance to the object there
 (``mj_geomDistance`` on the scene's collision geoms), and step the approach target by the
 least-squares joint motion that closes every gap along its normal (the pseudo-inverse of
-the stacked normal rows of ``mj_jac`` at the closest points). The pre-grasp, the grasp and the wrist are unchanged, so the penetration reported at the
-grasp keeps its meaning.
+the stacked normal rows of ``mj_jac`` at the closest points). The pre-grasp, the grasp
+and the wrist are unchanged, so the penetration reported at the grasp keeps its meaning.
 
 The squeeze's force is then put where the links really touch (``forces="measured"``, the
 default). The planned contact points are candidates on the links, 3-4 mm (median; p90
