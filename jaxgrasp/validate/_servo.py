@@ -151,17 +151,13 @@ def _measured_squeeze(x, n_in, J, kp, mu, force, torsion):
     t = float(t[0])
     if not (np.isfinite(t) and t > 0 and np.all(np.isfinite(f))):
         return None, t if np.isfinite(t) else -np.inf
-    R = _frames(n_in, contact)
-    fw = np.einsum("kij,kj->ki", R, f[0][:, :3]) * (k * force)  # world forces on the object
-    return np.einsum("kin,ki->n", J, fw) / kp, t
-
-
-def _frames(n_in, contact):
     import jax
     import jax.numpy as jnp
 
-    with jax.enable_x64(True):
-        return np.asarray(contact.contact_rotations(jnp.asarray(n_in, jnp.float64)))
+    with jax.enable_x64(True):  # contact frames (z along n_in), as synthesis builds them
+        R = np.asarray(contact.contact_rotations(jnp.asarray(n_in, jnp.float64)))
+    fw = np.einsum("kij,kj->ki", R, f[0][:, :3]) * (k * force)  # world forces on the object
+    return np.einsum("kin,ki->n", J, fw) / kp, t
 
 
 def servo_squeeze(
