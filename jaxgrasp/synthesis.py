@@ -162,7 +162,14 @@ class SynthesisConfig:
     # 41.4% (128); leap 67.2 -> 67.2%, 45.3 -> 45.3% (64); pooled 60.3 -> 62.9%. Within
     # noise: the same allegro rows after a change of FK numerics at the 1e-8 level (the
     # optimization is chaotic) held 79.3% / 50.4% at fc 1000, i.e. +-4-7 points per row.
-    polish_steps: int = 100
+    # 300 steps, not 100: at 100 the polish had not finished pulling the contacts onto
+    # the surface (Shadow: median largest contact distance 2.3 mm, 38% status ok).
+    # Menagerie Allegro and Shadow on the soup can and the mustard bottle, seeds 1 (64
+    # each) and 2 (128 each), 100 -> 300: status ok 430 -> 604 of 768, held raw 68.0 ->
+    # 70.3% (7 of the 8 rows up), synthesis time +30%, status-ok grasps per synthesis
+    # second +10%. 200 search + 200 polish (same time as 300 + 100) made status ok +30%
+    # but held 64.5% against 70.3% on seed 2: the search's length feeds grasp quality.
+    polish_steps: int = 300
     polish_weights: EnergyWeights = field(default_factory=lambda: EnergyWeights(
         fc=1000.0, distance=3000.0, pen_hand=3000.0, pen_object=3000.0, self=3000.0))
     polish_lr_scale: float = 0.3

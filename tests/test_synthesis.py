@@ -221,7 +221,8 @@ def test_deterministic_and_no_recompile(sphere, run):
 def test_cli_writes_a_grasp_file(tmp_path, capsys):
     out = tmp_path / "g.npz"
     rc = cli_main(["synthesize", "--hand", "allegro", "--object", "sphere:0.035", "--num", "6",
-                   "--steps", "20", "--seed", "3", "--batch-size", "6", "--out", str(out),
+                   "--steps", "20", "--polish-steps", "10", "--seed", "3", "--batch-size", "6",
+                   "--out", str(out),
                    "--validate", "none", "--keep-all", "--picture", "none", "--quiet"])
     assert rc == 0
     gs = io.load_grasps(str(out))
