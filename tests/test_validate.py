@@ -246,6 +246,40 @@ def test_shared_closing_phase_is_bit_identical_to_rerunning_it():
         np.testing.assert_array_equal(a["rot"], b["rot"])
 
 
+def test_trace_runs_the_closing_whatever_the_record_interval():
+    # A caged box that holds and a loose one that is lost: the trace must replay the
+    # protocol (closing included) at any record interval, not only at divisors of the
+    # waypoint segment (every=25 > 10 steps per waypoint once skipped the closing).
+    from jaxgrasp.validate import trace_grasp
+
+    both = jaw_grasps([0.035, 0.035], [0.02, 0.03], [0.01, 0.03])
+    v = validate_grasps(both, workers=1)
+    assert v.extras["valid/success"].tolist() == [True, False]
+    spw, cs = PROTOCOL.steps_per_waypoint, PROTOCOL.closing_steps
+    for i in range(2):
+        tr = {e: trace_grasp(both, i, every=e) for e in (1, 25)}
+        a, b = tr[1], tr[25]
+        assert a["obj_pos"].shape[1] == PROTOCOL.closing_steps + PROTOCOL.test_steps + 1
+        np.testing.assert_array_equal(a["obj_pos"][:, ::25], b["obj_pos"])
+        np.testing.assert_array_equal(a["rot_deg"][:, ::25], b["rot_deg"])
+        np.testing.assert_allclose(b["t"][1], 25 * PROTOCOL.timestep)
+        # Same physics as the validator: its per-direction maxima over the check points.
+        checks = cs + np.arange(1, PROTOCOL.n_checks + 1) * PROTOCOL.steps_per_check
+        disp = np.linalg.norm(a["obj_pos"][:, checks], axis=-1).max(axis=1)
+        rot = a["rot_deg"][:, checks].max(axis=1)
+        passed = v.extras["valid/direction_pass"][i].astype(bool)
+        assert passed.all() == (i == 0)
+        # Directions that pass ran all their checks in the validator: the same maxima.
+        np.testing.assert_allclose(disp[passed], v.extras["valid/displacement"][i][passed],
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(rot[passed], v.extras["valid/rotation_deg"][i][passed],
+                                   rtol=0, atol=1e-9)
+        # The others stopped at their first failing check (early exit).
+        lost = (disp >= PROTOCOL.max_displacement) | (rot >= PROTOCOL.max_rotation_deg)
+        np.testing.assert_array_equal(lost, ~passed)
+    assert spw % 25  # the interval that used to skip the closing
+
+
 def test_settle_exit_stops_resting_grasps_early_and_keeps_the_verdicts():
     from jaxgrasp.validate import SETTLE_TIME
 

@@ -272,6 +272,8 @@ def trace_grasp(
     m = scene.model
     p = scene.protocol
     d, dt_ = mujoco.MjData(m), mujoco.MjData(m)
+    if not (isinstance(every, (int, np.integer)) and every >= 1):
+        raise ValueError(f"every must be a positive number of steps, got {every!r}")
     rec_pos, rec_rot, frames = [], [], []
 
     def record(dd, out_p, out_r, out_f):
@@ -281,25 +283,33 @@ def trace_grasp(
         if render is not None:
             out_f.append(render(dd))
 
+    def run(dd, n_steps, done, out_p, out_r, out_f):
+        """Step dd n_steps, recording whenever the global step count hits a multiple of
+        ``every`` (any ``every``: segments need not be multiples of it)."""
+        left = n_steps
+        while left:
+            k = min(left, every - done % every)
+            mujoco.mj_step(m, dd, nstep=k)
+            done, left = done + k, left - k
+            if done % every == 0:
+                record(dd, out_p, out_r, out_f)
+        return done
+
     _reset(scene, plan, i, d)
     cp, cr, cf = [], [], []
     record(d, cp, cr, cf)
-    spw = p.steps_per_waypoint
+    done = 0
     for k in range(plan.ctrl.shape[1]):
         d.mocap_pos[scene.mocap_id] = plan.mocap_pos[i, k]
         d.mocap_quat[scene.mocap_id] = plan.mocap_quat[i, k]
         d.ctrl[:] = plan.ctrl[i, k]
-        for _ in range(spw // every):
-            mujoco.mj_step(m, d, nstep=every)
-            record(d, cp, cr, cf)
+        done = run(d, p.steps_per_waypoint, done, cp, cr, cf)
     mass = float(m.body_subtreemass[scene.obj_body])
     for direction in DIRECTIONS:
         mujoco.mj_copyData(dt_, m, d)
         dt_.xfrc_applied[scene.obj_body, :3] = p.force_per_mass * mass * direction
         tp, tr, tf = list(cp), list(cr), list(cf)
-        for _ in range(p.test_steps // every):
-            mujoco.mj_step(m, dt_, nstep=every)
-            record(dt_, tp, tr, tf)
+        run(dt_, p.test_steps, done, tp, tr, tf)
         rec_pos.append(tp)
         rec_rot.append(tr)
         frames.append(tf)
