@@ -20,6 +20,7 @@ __all__ = [
     "smooth_internal_margin",
     "onto_quality",
     "dexgraspnet_fc_energy",
+    "need_to_hold",
 ]
 
 
@@ -554,3 +555,176 @@ def dexgraspnet_fc_energy(points, normals):
     """
     points, normals, mu, gamma, _ = _prepare(points, normals, 1.0, None, "point_friction")
     return _batched(_EnergyFn(), points, normals, mu, gamma)
+
+
+# --------------------------------------------------------------------------------------
+# Holding a test force at the centre of mass (the DexGraspBench shake)
+# --------------------------------------------------------------------------------------
+
+_TEST_DIRECTIONS = (
+    (1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0),
+    (0.0, -1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, -1.0),
+)
+
+
+def _chol_solve(A, b):
+    """Solve A x = b for small SPD A (..., n, n), b (..., n): an unrolled Cholesky.
+
+    Elementwise over the batch (XLA fuses it into a few loops), unlike a batched
+    ``linalg.solve`` that the CPU backend runs matrix by matrix.
+    """
+    n = A.shape[-1]
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        s = A[..., j, j] - sum(L[j][k] * L[j][k] for k in range(j))
+        L[j][j] = jnp.sqrt(jnp.maximum(s, jnp.finfo(A.dtype).tiny))
+        for i in range(j + 1, n):
+            L[i][j] = (A[..., i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    y = [None] * n
+    for i in range(n):
+        y[i] = (b[..., i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+    return jnp.stack(x, axis=-1)
+
+
+def _barrier_objective(W, b, lam, rho, tau):
+    r = jnp.einsum("...ij,...j->...i", W, lam) - b
+    return jnp.sum(lam - tau * jnp.log(lam), -1) + 0.5 * rho * jnp.sum(r * r, -1)
+
+
+def _penalized_lp(W, b, rho, taus, steps_per_tau):
+    """min_{lam >= 0} 1^T lam + rho/2 |W lam - b|^2 by barrier Newton steps.
+
+    W (..., 6, N), b (..., 6). Each Newton step solves with H = rho W^T W + diag(tau /
+    lam^2) through the Woodbury identity (a 6 x 6 Cholesky), then a fraction-to-boundary
+    step. Returns lam (..., N) at the last (smallest) tau.
+    """
+    N = W.shape[-1]
+    lam = jnp.full(W.shape[:-2] + (N,), 1.0 / N, W.dtype)
+    eye = jnp.broadcast_to(jnp.eye(W.shape[-2], dtype=W.dtype), W.shape[:-1] + W.shape[-2:-1])
+    for tau in taus:
+        for _ in range(steps_per_tau):
+            r = jnp.einsum("...ij,...j->...i", W, lam) - b
+            g = 1.0 + rho * jnp.einsum("...ij,...i->...j", W, r) - tau / lam
+            Dinv = lam * lam / tau  # (..., N)
+            WD = W * Dinv[..., None, :]  # W D^-1
+            M = eye / rho + jnp.einsum("...in,...jn->...ij", WD, W)
+            u = _chol_solve(M, jnp.einsum("...in,...n->...i", WD, g))
+            dlam = -(Dinv * g - jnp.einsum("...in,...i->...n", WD, u))
+            ratio = jnp.where(dlam < 0, -lam / jnp.where(dlam < 0, dlam, -1.0), jnp.inf)
+            alpha = jnp.minimum(1.0, 0.95 * jnp.min(ratio, axis=-1))
+            # Branch-free line search: the best of four step lengths (and of not
+            # moving), so every step decreases the barrier objective.
+            best_lam = lam
+            best_phi = _barrier_objective(W, b, lam, rho, tau)
+            for frac in (1.0, 0.5, 0.25, 0.1):
+                cand = jnp.maximum(lam + (frac * alpha)[..., None] * dlam, 1e-30)
+                phi = _barrier_objective(W, b, cand, rho, tau)
+                better = phi < best_phi  # False for NaN
+                best_lam = jnp.where(better[..., None], cand, best_lam)
+                best_phi = jnp.where(better, phi, best_phi)
+            lam = best_lam
+    return lam
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3, 4))
+def _lp_value(W, b, rho, taus, steps_per_tau):
+    lam = _penalized_lp(W, b, rho, taus, steps_per_tau)
+    r = jnp.einsum("...ij,...j->...i", W, lam) - b
+    return jnp.sum(lam, -1) + 0.5 * rho * jnp.sum(r * r, -1)
+
+
+def _lp_value_fwd(W, b, rho, taus, steps_per_tau):
+    lam = jax.lax.stop_gradient(_penalized_lp(W, b, rho, taus, steps_per_tau))
+    r = jnp.einsum("...ij,...j->...i", W, lam) - b
+    v = jnp.sum(lam, -1) + 0.5 * rho * jnp.sum(r * r, -1)
+    return v, (lam, r)
+
+
+def _lp_value_bwd(rho, taus, steps_per_tau, res, gv):
+    # Envelope theorem at the barrier optimum (the barrier does not depend on W, b).
+    lam, r = res
+    gW = (gv * rho)[..., None, None] * r[..., :, None] * lam[..., None, :]
+    gb = -(gv * rho)[..., None] * r
+    return gW, gb
+
+
+_lp_value.defvjp(_lp_value_fwd, _lp_value_bwd)
+
+
+def need_to_hold(points, normals, mu, center, char_length=None, *, num_edges=8,
+                    rho=1e3, taus=(1.0, 0.2, 0.04, 0.008), steps_per_tau=3):
+    """Least total normal force that holds a unit push through ``center``, per direction.
+
+    The validation protocol (DexGraspBench) pushes the object through its centre of
+    mass along +-x, +-y, +-z. For each push this is the LP of theory 2.2.4 (minimum
+    contact forces), ``min sum_i f_in  s.t.  G f = -(d, 0),  f_i in the friction
+    pyramid``, with the torque taken about ``center``: how hard the contacts must press
+    (N per N of push) to hold it. Contacts far from the centre of mass, or cones that
+    barely span a direction, need much more. Measured on synthesized Menagerie Allegro
+    and Shadow grasps (``experiments/ablation_hold.py``, seven hand/object rows), the
+    status-ok quarter that needs the least held 64-100% in physics, the quarter that
+    needs the most 18-71%: about as sharp a ranking as the force-closure metric's. As
+    a polish term (``EnergyWeights.hold``) it raised held raw 64.3 -> 68.3% pooled but
+    cost status-ok grasps and time, so it is opt-in.
+
+    Smooth and batched: the equality is a quadratic penalty ``rho / 2 |G f + w|^2``, the
+    positivity a log barrier followed down ``taus`` (fixed step counts, a branch-free
+    line search per step), so the value is finite where no force holds the push (then
+    about rho/2 x the squared wrench shortfall, at most rho/2); its gradient is the
+    envelope theorem's. With the defaults (float32-safe) the value is within the barrier
+    gap ``K num_edges taus[-1]`` above and ~20% below the LP's (the penalty lets a large
+    need fall short); pass a larger ``rho`` and a longer ``taus`` for the LP itself.
+
+    Args:
+        points: (..., K, 3) contact points.
+        normals: (..., K, 3) inward unit normals (into the object).
+        mu: friction coefficient; the pyramid of ``num_edges`` edges is inscribed in the
+            cone (its edges lie on it), tangents from `jaxgrasp.contact.contact_rotations`.
+        center: (..., 3) centre of mass (the point the push goes through).
+        char_length: torque scale (m) of the balance rows (conditioning); default the
+            RMS distance of the contacts from ``center``.
+
+    Returns:
+        (..., 6) need per push (+x, -x, +y, -y, +z, -z), N per N.
+    """
+    from .contact import contact_rotations
+
+    points = jnp.asarray(points)
+    dtype = points.dtype if jnp.issubdtype(points.dtype, jnp.floating) else jnp.float32
+    points = points.astype(dtype)
+    normals = jnp.asarray(normals, dtype)
+    center = jnp.asarray(center, dtype)
+    if points.ndim < 2 or points.shape[-1] != 3 or normals.shape[-2:] != points.shape[-2:]:
+        raise ValueError(f"points and normals must be (..., K, 3) alike, got {points.shape} "
+                         f"and {normals.shape}")
+    if center.ndim < 1 or center.shape[-1] != 3:
+        raise ValueError(f"center must be (..., 3), got {center.shape}")
+    K = points.shape[-2]
+    batch = jnp.broadcast_shapes(points.shape[:-2], normals.shape[:-2], center.shape[:-1])
+    points = jnp.broadcast_to(points, batch + (K, 3))
+    normals = jnp.broadcast_to(normals, batch + (K, 3))
+    center = jnp.broadcast_to(center, batch + (3,))
+    r = points - center[..., None, :]  # (..., K, 3)
+    if char_length is None:
+        L = jnp.sqrt(jnp.mean(jnp.sum(r * r, -1), -1) + 1e-8)  # (...,)
+    else:
+        L = jnp.broadcast_to(jnp.asarray(char_length, dtype), batch)
+    R = contact_rotations(normals)  # (..., K, 3, 3) columns (t1, t2, n)
+    E = int(num_edges)
+    a = 2 * jnp.pi * jnp.arange(E, dtype=dtype) / E
+    ca = jnp.cos(a).reshape((1,) * (len(batch) + 1) + (E, 1))
+    sa = jnp.sin(a).reshape((1,) * (len(batch) + 1) + (E, 1))
+    mu_e = jnp.asarray(mu, dtype)
+    # Edges on the cone: n + mu (cos a t1 + sin a t2), unit normal component each.
+    e = R[..., None, :, 2] + mu_e * (ca * R[..., None, :, 0] + sa * R[..., None, :, 1])
+    tq = jnp.cross(jnp.broadcast_to(r[..., None, :], e.shape), e) / L[..., None, None, None]
+    Wc = jnp.concatenate([e, tq], axis=-1)  # (..., K, E, 6)
+    W = jnp.swapaxes(Wc.reshape(batch + (K * E, 6)), -1, -2)  # (..., 6, K E)
+    d = jnp.asarray(_TEST_DIRECTIONS, dtype)  # (6, 3)
+    b = -jnp.concatenate([d, jnp.zeros_like(d)], axis=-1)  # (6 pushes, 6)
+    Wd = jnp.broadcast_to(W[..., None, :, :], batch + (6, 6, K * E))
+    bd = jnp.broadcast_to(b, batch + (6, 6))
+    return _lp_value(Wd, bd, float(rho), tuple(float(t) for t in taus), int(steps_per_tau))

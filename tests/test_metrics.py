@@ -230,3 +230,100 @@ def test_agreement_and_ranking_small():
     assert rho >= 0.8
     rho_dgn = spearmanr(-np.concatenate(fc_e), np.concatenate(fc_eps))[0]
     assert rho > rho_dgn
+
+
+# ------------------------------------------------------------------ need_to_hold
+
+
+def _need_lp(points, normals, mu, center, num_edges=8):
+    """SciPy oracle: the same pyramid edges (tangents from `contact_rotations`), exact LP."""
+    from scipy.optimize import linprog
+
+    from jaxgrasp.contact import contact_rotations
+
+    R = np.asarray(contact_rotations(jnp.asarray(normals, jnp.float64)))
+    a = 2 * np.pi * np.arange(num_edges) / num_edges
+    cols = []
+    for k in range(len(points)):
+        for aj in a:
+            e = R[k, :, 2] + mu * (np.cos(aj) * R[k, :, 0] + np.sin(aj) * R[k, :, 1])
+            cols.append(np.r_[e, np.cross(points[k] - center, e)])
+    A = np.array(cols).T
+    out = []
+    for d in np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]]):
+        r = linprog(np.ones(A.shape[1]), A_eq=A, b_eq=-np.r_[d, 0, 0, 0], bounds=(0, None),
+                    method="highs")
+        out.append(r.fun if r.status == 0 else np.inf)
+    return np.array(out)
+
+
+LONG_TAUS = (1.0, 0.3, 0.1, 0.03, 0.01, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5)
+
+
+def test_need_to_hold_matches_the_lp(rng):
+    from jaxgrasp.metrics import need_to_hold
+
+    p, n = _sphere(rng, (6, 4), radius=0.04)
+    p = p + rng.normal(size=p.shape) * 0.01  # not all through the centre
+    center = np.array([0.003, -0.002, 0.004])
+    ref = np.array([_need_lp(p[i], n[i], 0.6, center) for i in range(6)])
+    fin = np.isfinite(ref)
+    assert fin.mean() > 0.7
+    # A stiff penalty and a long barrier path: the LP's value.
+    tight = np.asarray(need_to_hold(p, n, 0.6, center, rho=1e6, taus=LONG_TAUS))
+    np.testing.assert_allclose(tight[fin], ref[fin], rtol=1e-3)
+    # The defaults (rho 1e3, float32-safe path to tau = 0.008) are a smooth proxy: the
+    # penalty lets the balance fall short (most where the need, hence the dual, is
+    # large), the barrier adds at most its gap N tau; the ranking is the LP's.
+    dflt = np.asarray(need_to_hold(p, n, 0.6, center))
+    gap = 4 * 8 * 0.008
+    assert np.all(dflt[fin] <= ref[fin] + gap)
+    assert np.all(dflt[fin] >= 0.8 * ref[fin])
+    assert spearmanr(dflt[fin], ref[fin])[0] > 0.95
+    assert np.all(np.isfinite(dflt)) and np.all(dflt[~fin] > 20)  # cannot hold: large, finite
+
+
+def test_need_to_hold_closed_form():
+    # Four contacts on the faces x = +-a, y = +-a of a cube, level with its centre:
+    # a push along x is held by the opposite face alone (1 N per N; friction of the y
+    # contacts gives only mu per unit normal force), a push along z by friction only:
+    # 1 / mu with an edge of each pyramid along z.
+    from jaxgrasp.metrics import need_to_hold
+
+    a = 0.03
+    p = np.array([[a, 0, 0], [-a, 0, 0], [0, a, 0], [0, -a, 0.0]])
+    v = np.asarray(need_to_hold(p, -p / a, 0.6, np.zeros(3), rho=1e6, taus=LONG_TAUS))
+    np.testing.assert_allclose(v[:4], 1.0, rtol=1e-3)
+    assert np.all(v[4:] >= 1 / 0.6 * (1 - 1e-3))
+    assert np.all(v[4:] <= 1 / (0.6 * np.cos(np.pi / 8)) * (1 + 1e-3))
+    # Moving the centre of mass away from the contacts' plane makes the pushes harder.
+    w = np.asarray(need_to_hold(p, -p / a, 0.6, np.array([0, 0, 0.05]), rho=1e6,
+                                   taus=LONG_TAUS))
+    assert np.all(w[:4] > v[:4] + 0.5)
+
+
+def test_need_to_hold_batched_grads_float32(rng):
+    from jaxgrasp.metrics import need_to_hold
+
+    p, n = _sphere(rng, (3, 4), radius=0.04)
+    c = np.array([0.002, 0.0, -0.003])
+    batched = np.asarray(need_to_hold(p, n, 0.6, c))
+    loop = np.stack([np.asarray(need_to_hold(p[i], n[i], 0.6, c)) for i in range(3)])
+    np.testing.assert_allclose(batched, loop, rtol=1e-12)
+    # Envelope-theorem gradient vs finite differences of the (converged) solve.
+    f = lambda x, nn: need_to_hold(x, nn, 0.6, c, taus=LONG_TAUS).max(-1).sum()
+    check_grads(lambda x: f(x, n), (p,), order=1, modes=["rev"], atol=1e-4, rtol=5e-3,
+                eps=1e-6)
+    check_grads(lambda nn: f(p, nn), (n,), order=1, modes=["rev"], atol=1e-4, rtol=5e-3,
+                eps=1e-6)
+    # float32: finite, close to float64; degenerate contacts stay finite too.
+    v32 = np.asarray(need_to_hold(p.astype(np.float32), n.astype(np.float32), 0.6,
+                                     c.astype(np.float32)))
+    assert v32.dtype == np.float32 and np.all(np.isfinite(v32))
+    np.testing.assert_allclose(v32, batched, rtol=2e-2)
+    bad_p = np.zeros((2, 4, 3), np.float32)
+    bad_n = np.zeros((2, 4, 3), np.float32)
+    bad_n[1] = [0, 0, 1]
+    val, g = jax.value_and_grad(lambda x: need_to_hold(x, bad_n, 0.6, np.zeros(3, np.float32)
+                                                          ).sum())(bad_p)
+    assert np.isfinite(val) and np.all(np.isfinite(g))
