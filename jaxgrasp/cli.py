@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -42,6 +43,13 @@ def _add_synthesize(sub: Any) -> None:
     p.add_argument("--steps", type=int, default=d.steps, help="optimizer steps per candidate")
     p.add_argument("--polish-steps", type=int, default=d.polish_steps,
                    help="steps after the search that push penetration out at fixed contacts")
+    p.add_argument("--hold", type=float, default=d.polish_weights.hold,
+                   help="polish weight of the force the contacts need to hold the "
+                        "validation's push through the centre of mass (N per N; "
+                        "jaxgrasp.metrics.need_to_hold). 3 held more grasps in physics "
+                        "(64 -> 68%% pooled over 7 Allegro/Shadow rows, "
+                        "experiments/ablation_hold.py) but cost 15-40%% more synthesis "
+                        "time and up to half the status-ok grasps; 0 (default): off")
     p.add_argument("--batch-size", type=int, default=d.batch_size,
                    help="candidates per compiled chunk (bounds memory)")
     p.add_argument("--contacts", type=int, default=None,
@@ -97,6 +105,12 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
     }
     overrides["object_collision"] = None if args.collision == "mesh" else args.collision
     overrides["hand_mesh"] = args.hand_mesh
+    if args.hold < 0 or not np.isfinite(args.hold):
+        print(f"error: --hold must be a finite weight >= 0, got {args.hold}", file=sys.stderr)
+        return 2
+    if args.hold != SynthesisConfig().polish_weights.hold:
+        overrides["polish_weights"] = dataclasses.replace(SynthesisConfig().polish_weights,
+                                                          hold=args.hold)
     config = SynthesisConfig(**overrides)
     t0 = time.time()
     obj = _load_object(args)

@@ -20,7 +20,11 @@ energy is the weighted sum of
   MuJoCo enforces in physics: closed loops (``connect``, metres between the two anchor
   points, e.g. the Robotiq 2F-85's four-bar linkages) and joint equalities (joint units
   times 5 cm); `coupling_residuals`;
-* ``table``: hand points below an optional table plane ``z = table_height``.
+* ``table``: hand points below an optional table plane ``z = table_height``;
+* ``hold`` (off by default): the contact force the grasp needs to hold the validation's
+  push through the object's centre of mass, worst of the six directions
+  (`jaxgrasp.metrics.need_to_hold`, smooth max), N per N; evaluated only where weighted
+  and the problem carries the centre of mass (`GraspProblem.com`), else 0.
 
 All terms are per candidate; `energy_terms` returns each, so users see why a grasp
 scored as it did. Pure JAX: no MuJoCo, no trimesh.
@@ -38,14 +42,15 @@ from . import collision as _collision
 from . import geometry as _geometry
 from .hand import HandModel
 from .kinematics import forward_kinematics
-from .metrics import force_closure_metric
+from .metrics import force_closure_metric, need_to_hold
 
 __all__ = [
     "EnergyWeights", "GraspProblem", "energy_terms", "contact_terms", "total_energy", "coupling_residuals",
     "TERMS",
 ]
 
-TERMS = ("fc", "distance", "pen_hand", "pen_object", "self", "limits", "table", "couplings")
+TERMS = ("fc", "distance", "pen_hand", "pen_object", "self", "limits", "table", "couplings",
+         "hold")
 
 
 @dataclass(frozen=True)
@@ -84,6 +89,17 @@ class EnergyWeights:
     # A broken loop is closed again by MuJoCo at the start of validation, which moves
     # the fingers off the object (Robotiq 2F-85: 0 of 32 held without this term).
     couplings: float = 3000.0
+    # Force the contacts need to hold the validation's push through the centre of mass
+    # (`jaxgrasp.metrics.need_to_hold`, worst of the six directions, N per N). Polish
+    # weight 3 against 0 (`experiments/ablation_hold.py`, 64 candidates per row, seven
+    # rows: Menagerie Allegro on the soup can, the mustard bottle (two seeds) and a random
+    # shape, Shadow on the can and the mustard bottle (two seeds)): held raw 64.3 ->
+    # 68.3% pooled, 6 of 7 rows up (Allegro + mustard 65.6 -> 73.4 and 68.8 -> 78.1%,
+    # Shadow + can 76.6 -> 84.4%) but Shadow + mustard seed 2 45.3 -> 39.1%; status ok
+    # 351 -> 290 (that row 42 -> 20: contacts held off the surface), synthesis time
+    # +15-40%. Search weight 3 as well was worse (Allegro + mustard 64.1%). Opt-in
+    # (``jaxgrasp synthesize --hold 3``), not a default.
+    hold: float = 0.0
     fc_cap: float = 0.05
 
     def as_dict(self) -> dict[str, float]:
@@ -140,6 +156,7 @@ class GraspProblem:
     core_body: tuple[int, ...] = field(metadata=dict(static=True))
     contact_model: str = field(default="point_friction", metadata=dict(static=True))
     cand_finger: tuple[int, ...] = field(default=(), metadata=dict(static=True))
+    com: jax.Array | None = None  # (3,) object centre of mass, for the ``hold`` term
 
 
 def _runs(bodies: tuple[int, ...]) -> list[tuple[int, int, int]]:
@@ -223,6 +240,7 @@ def coupling_residuals(
 
 
 _COUPLING_SMOOTHING = 1e-3  # m
+_HOLD_SOFTMAX = 0.5  # N per N: temperature of the smooth max over the six pushes
 
 
 def contact_terms(
@@ -231,6 +249,7 @@ def contact_terms(
     contact_idx: jax.Array,
     fc_cap: float = EnergyWeights.fc_cap,
     metric_options: tuple[tuple[str, Any], ...] = (),
+    hold: bool = True,
 ) -> dict[str, jax.Array]:
     """The terms of `energy_terms` that depend on the contact assignment.
 
@@ -248,7 +267,14 @@ def contact_terms(
     gamma = 0.02 if problem.contact_model == "soft_finger" else None
     metric = force_closure_metric(x_c, -n_out, problem.mu, model=problem.contact_model,
                                   gamma=gamma, **dict(metric_options))
+    if hold and problem.com is not None and problem.contact_model == "point_friction":
+        need = need_to_hold(x_c, -n_out, problem.mu, problem.com)  # (B, 6)
+        t_ = jnp.asarray(_HOLD_SOFTMAX, need.dtype)
+        hold = t_ * jax.nn.logsumexp(need / t_, axis=-1)
+    else:
+        hold = jnp.zeros_like(metric)
     return {
+        "hold": hold,
         "fc": -jnp.minimum(metric, fc_cap),
         "distance": jnp.sum(jnp.abs(sdf_c), axis=-1),
         "metric": metric,
@@ -263,6 +289,7 @@ def energy_terms(
     contact_idx: jax.Array,
     fc_cap: float = EnergyWeights.fc_cap,
     metric_options: tuple[tuple[str, Any], ...] = (),
+    hold: bool = True,
 ) -> dict[str, jax.Array]:
     """All energy terms of a batch of candidates.
 
@@ -281,7 +308,7 @@ def energy_terms(
     """
     hand = problem.hand
     T_bodies = forward_kinematics(hand, q, T_world_root)  # (B, nb, 4, 4)
-    contacts = contact_terms(problem, T_bodies, contact_idx, fc_cap, metric_options)
+    contacts = contact_terms(problem, T_bodies, contact_idx, fc_cap, metric_options, hold)
 
     # Hand into object.
     hx = _points_world(T_bodies, problem.hand_point_body, problem.hand_points)  # (B, P, 3)
@@ -316,6 +343,7 @@ def energy_terms(
         "limits": e_lim,
         "table": e_table,
         "couplings": e_couple,
+        "hold": contacts["hold"],
         "metric": contacts["metric"],
         "contact_sdf": contacts["contact_sdf"],
     }

@@ -277,8 +277,27 @@ def build_problem(
         contact_slots=jnp.asarray(slots),
         contact_counts=jnp.asarray(counts),
         cand_finger=tuple(int(f) if f >= 0 else -2 - int(b) for f, b in zip(cands.finger, cands.body)),
+        com=(jnp.asarray(center_of_mass(obj)) if max(config.weights.hold, config.polish_weights.hold) > 0
+             else None),
     )
     return problem, approach_frame(problem)
+
+
+def center_of_mass(obj) -> np.ndarray:
+    """(3,) centre of mass of a uniform-density object in its frame.
+
+    Primitives: their centre. Meshes: the centroid of the signed-distance grid's inside
+    samples (within a grid spacing of the exact one).
+    """
+    pose = np.asarray(obj.pose, np.float64)
+    if obj.grid is None:
+        return pose[:3, 3].copy()
+    g = np.asarray(obj.grid)
+    inside = np.argwhere(g < 0)
+    if not len(inside):
+        raise ValueError(f"object {obj.name!r}: its distance grid has no inside samples")
+    c = np.asarray(obj.grid_origin) + inside.mean(axis=0) * float(obj.grid_spacing)
+    return pose[:3, :3] @ c + pose[:3, 3]
 
 
 def canonical_posture(hand: HandModel) -> np.ndarray:
@@ -433,7 +452,7 @@ def _energy(problem, config, weights, t, R, w, q, idx):
     """Total energy (B,) and terms; ``weights`` a dict of (traced) weight values."""
     T = lie.make_transform(R @ lie.so3_exp(w), t)
     terms = energy_terms(problem, T, q, idx, fc_cap=weights["fc_cap"],
-                         metric_options=config.metric_options)
+                         metric_options=config.metric_options, hold=getattr(config, "hold", True))
     W = EnergyWeights(**{k: weights[k].astype(t.dtype) for k in TERMS})
     return total_energy(terms, W), terms
 
@@ -444,7 +463,7 @@ def _energy_switched(problem, config, weights, terms, t, R, w, q, idx):
     T = lie.make_transform(R @ lie.so3_exp(w), t)
     T_bodies = forward_kinematics(problem.hand, q, T)
     new = contact_terms(problem, T_bodies, idx, fc_cap=weights["fc_cap"],
-                        metric_options=config.metric_options)
+                        metric_options=config.metric_options, hold=getattr(config, "hold", True))
     W = EnergyWeights(**{k: weights[k].astype(t.dtype) for k in TERMS})
     return total_energy({**terms, **new}, W)
 
@@ -462,11 +481,13 @@ class _BlockSettings:
     temperature_final: float
     lr_decay: float
     metric_options: tuple
+    hold: bool = False  # the phase weighs the hold term: evaluate it (else it is 0)
 
 
-def _block_settings(config: SynthesisConfig) -> _BlockSettings:
+def _block_settings(config: SynthesisConfig, hold: bool = False) -> _BlockSettings:
     return _BlockSettings(config.block, config.steps, config.temperature,
-                          config.temperature_final, config.lr_decay, config.metric_options)
+                          config.temperature_final, config.lr_decay, config.metric_options,
+                          bool(hold))
 
 
 @partial(jax.jit, static_argnames=("config",))
@@ -612,7 +633,7 @@ def optimize(
                 state = nearest_contacts(problem, state)
             state, opt_state, key, energies = _run_block(
                 problem, state, opt_state, key, jnp.asarray(k), jnp.asarray(n), traced,
-                _block_settings(config),
+                _block_settings(config, hold=phase["weights"].hold > 0),
             )
             curve.append(np.asarray(energies)[:n])
             k += n

@@ -116,6 +116,66 @@ def test_energy_gradient_matches_finite_differences(problem):
     assert all(np.all(np.isfinite(x)) for x in g)
 
 
+def test_hold_term_is_the_need_to_hold_the_push_and_off_unless_weighted(sphere, problem):
+    from jaxgrasp.metrics import need_to_hold
+    from jaxgrasp.synthesis import _block_settings, _energy, center_of_mass
+
+    prob0, info = problem
+    assert prob0.com is None  # not weighted: no centre of mass, the term is 0
+    cfg = dataclasses.replace(
+        CONFIG, polish_weights=dataclasses.replace(CONFIG.polish_weights, hold=3.0))
+    prob, _ = build_problem("allegro", sphere, cfg)
+    np.testing.assert_allclose(prob.com, center_of_mass(sphere), atol=1e-12)
+    st = initialize(prob, info, 3, cfg, seed=2)
+    T = st.T_world_root()
+    terms = energy_terms(prob, T, st.q, st.contact_idx)
+    assert np.all(np.asarray(energy_terms(prob0, T, st.q, st.contact_idx)["hold"]) == 0)
+    # The term is the smooth max over the six pushes of the need at the contacts.
+    T_b = jg.forward_kinematics(prob.hand, st.q, T)
+    from jaxgrasp.energy import _points_world
+    x = np.asarray(_points_world(T_b, prob.cand_body, prob.cand_points))
+    x_c = np.take_along_axis(x, np.asarray(st.contact_idx)[..., None], axis=1)
+    n_in = -x_c / np.linalg.norm(x_c, axis=-1, keepdims=True)  # sphere at the origin
+    need = np.asarray(need_to_hold(x_c, n_in, prob.mu, prob.com))
+    h = np.asarray(terms["hold"])
+    assert np.all(h >= need.max(-1) - 1e-9) and np.all(h <= need.max(-1) + 0.5 * np.log(6))
+    # Batched == loop, and a phase that does not weigh it does not evaluate it.
+    for i in range(3):
+        one = energy_terms(prob, T[i: i + 1], st.q[i: i + 1], st.contact_idx[i: i + 1])
+        np.testing.assert_allclose(one["hold"][0], h[i], rtol=1e-9)
+    weights = {k: jnp.asarray(getattr(cfg.polish_weights, k)) for k in TERMS + ("fc_cap",)}
+    w = jnp.zeros_like(st.t)
+    _, t_off = _energy(prob, _block_settings(cfg, hold=False), weights, st.t, st.R, w, st.q,
+                       st.contact_idx)
+    _, t_on = _energy(prob, _block_settings(cfg, hold=True), weights, st.t, st.R, w, st.q,
+                      st.contact_idx)
+    assert np.all(np.asarray(t_off["hold"]) == 0)
+    np.testing.assert_allclose(t_on["hold"], h, rtol=1e-9)
+    g = jax.grad(lambda q: jnp.sum(energy_terms(prob, T, q, st.contact_idx)["hold"]))(st.q)
+    assert np.all(np.isfinite(np.asarray(g))) and np.any(np.asarray(g) != 0)
+
+
+def test_center_of_mass_of_primitives_and_meshes(tmp_path):
+    import trimesh
+
+    from jaxgrasp.synthesis import center_of_mass
+
+    np.testing.assert_allclose(center_of_mass(geometry.load_object("box:0.02,0.03,0.04")), 0)
+    # An L-shaped mesh away from its frame's origin: the grid's inside centroid.
+    a = trimesh.creation.box((0.06, 0.02, 0.02))
+    b = trimesh.creation.box((0.02, 0.04, 0.02))
+    b.apply_translation((0.02, 0.03, 0.0))
+    m = trimesh.util.concatenate([a, b])
+    m = trimesh.boolean.union([a, b]) if trimesh.boolean.engines_available else m
+    m.apply_translation((0.01, -0.02, 0.03))
+    path = tmp_path / "ell.obj"
+    m.export(path)
+    obj = geometry.load_object(str(path), allow_open=True)
+    ref = (a.volume * (np.array([0.0, 0, 0]) + [0.01, -0.02, 0.03])
+           + b.volume * (np.array([0.02, 0.03, 0]) + [0.01, -0.02, 0.03])) / (a.volume + b.volume)
+    np.testing.assert_allclose(center_of_mass(obj), ref, atol=float(obj.grid_spacing))
+
+
 def test_run_outputs(run):
     n, nj = CONFIG.num, 16
     for k in ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos"):
@@ -246,6 +306,8 @@ def test_cli_writes_a_grasp_file(tmp_path, capsys):
         (["--hand", "no_such_hand"], "unknown hand 'no_such_hand'"),
         (["--object", "no_such_object"], "no_such_object"),
         (["--object", "sphere:-1"], "sphere"),
+        (["--hold", "-1"], "--hold must be a finite weight >= 0"),
+        (["--hold", "nan"], "--hold must be a finite weight >= 0"),
     ],
 )
 def test_cli_bad_input_is_a_clear_error(argv, message, tmp_path, capsys):
