@@ -111,7 +111,17 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
     if args.hold != SynthesisConfig().polish_weights.hold:
         overrides["polish_weights"] = dataclasses.replace(SynthesisConfig().polish_weights,
                                                           hold=args.hold)
-    config = SynthesisConfig(**overrides)
+    try:
+        config = SynthesisConfig(**overrides)
+    except ValueError as e:  # name the option, not the config field
+        msg = str(e)
+        for field_name, flag in (("num", "--num"), ("seed", "--seed"), ("steps", "--steps"),
+                                 ("polish_steps", "--polish-steps"), ("mu", "--mu"),
+                                 ("batch_size", "--batch-size"), ("n_contacts", "--contacts")):
+            msg = msg.replace(f"SynthesisConfig.{field_name} ", f"{flag} ")
+        msg = msg.replace("None (one contact per finger)", "omitted (one contact per finger)")
+        print(f"jaxgrasp synthesize: error: {msg}", file=sys.stderr)
+        return 2
     t0 = time.time()
     obj = _load_object(args)
     partial = args.out + ".partial.npz"

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -154,6 +155,12 @@ def load_grasps(path: str) -> GraspSet:
     """Read a grasp file written by `save_grasps` (the sidecar is optional)."""
     if not os.path.isfile(path):
         raise FileNotFoundError(f"grasp file not found: {path!r}")
+    if not zipfile.is_zipfile(path):  # np.load would try it as a pickle or a .npy
+        raise ValueError(
+            f"{path!r} is not an .npz archive (a grasp file is one, as written by "
+            "`jaxgrasp synthesize` or `jaxgrasp.io.save_grasps`); was it truncated or "
+            "overwritten?"
+        )
     try:
         data = np.load(path, allow_pickle=False)
     except Exception as e:
@@ -165,8 +172,17 @@ def load_grasps(path: str) -> GraspSet:
         arrays = {k: data[k] for k in data.files}
     meta: dict[str, Any] = {}
     if os.path.isfile(_sidecar(path)):
-        with open(_sidecar(path)) as f:
-            meta = json.load(f)
+        try:
+            with open(_sidecar(path)) as f:
+                meta = json.load(f)
+        except (OSError, ValueError) as e:
+            raise ValueError(
+                f"the sidecar {_sidecar(path)!r} of {path!r} is not readable JSON ({e}); "
+                "delete it to load the grasps without their run information"
+            ) from None
+        if not isinstance(meta, dict):
+            raise ValueError(f"the sidecar {_sidecar(path)!r} must hold a JSON object, "
+                             f"got {type(meta).__name__}; delete it or rewrite it")
     hand = str(arrays.pop("hand")) if "hand" in arrays else str(meta.get("hand", ""))
     joint_names = tuple(str(s) for s in arrays.pop("joint_names", np.zeros(0, str)))
     if not joint_names:

@@ -190,6 +190,64 @@ class SynthesisConfig:
     max_penetration: float = 1e-3
     max_contact_distance: float = 2e-3
 
+    def __post_init__(self) -> None:
+        """Reject settings that would fail deep inside JAX or run silently wrong."""
+
+        def bad(name: str, want: str) -> ValueError:
+            return ValueError(f"SynthesisConfig.{name} must be {want}, got "
+                              f"{getattr(self, name)!r}")
+
+        def is_int(v: Any) -> bool:
+            return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+        for name, lo in (("num", 1), ("batch_size", 1), ("block", 1), ("steps", 0),
+                         ("polish_steps", 0), ("n_hand_points_per_geom", 1),
+                         ("n_object_points", 1)):
+            if not (is_int(getattr(self, name)) and getattr(self, name) >= lo):
+                raise bad(name, f"an integer >= {lo}")
+        if self.n_contacts is not None and not (is_int(self.n_contacts) and self.n_contacts >= 1):
+            raise bad("n_contacts", "None (one contact per finger) or an integer >= 1")
+        if not is_int(self.seed):
+            raise bad("seed", "an integer")
+        positive = ("mu", "lr_translation", "lr_rotation", "lr_joints", "lr_decay",
+                    "temperature", "temperature_final", "core_spacing", "polish_lr_scale",
+                    "squeeze_force", "max_penetration", "max_contact_distance")
+        for name in positive:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float, np.floating, np.integer))
+                    and np.isfinite(v) and v > 0):
+                raise bad(name, "a finite number > 0")
+        for name in ("init_cone_deg", "init_joint_jitter", "pregrasp_distance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float, np.floating, np.integer))
+                    and np.isfinite(v) and v >= 0):
+                raise bad(name, "a finite number >= 0")
+        if not (0.0 <= self.switch_prob <= 1.0):
+            raise bad("switch_prob", "a probability in [0, 1]")
+        if not np.isfinite(self.penetration_margin):
+            raise bad("penetration_margin", "finite")
+        d = tuple(self.init_distance)
+        if len(d) != 2 or not all(np.isfinite(d)) or d[0] > d[1]:
+            raise bad("init_distance", "a finite (low, high) pair with low <= high (m)")
+        if self.object_collision not in (None, "hull", "coacd"):
+            raise bad("object_collision", "'hull', 'coacd' or None (the raw mesh)")
+        if self.hand_mesh not in ("bounding", "hull"):
+            raise bad("hand_mesh", "'bounding' or 'hull'")
+        if self.contact_model not in (None, "frictionless", "point_friction", "soft_finger"):
+            raise bad("contact_model",
+                      "None, 'frictionless', 'point_friction' or 'soft_finger'")
+        if self.table_height is not None and not np.isfinite(self.table_height):
+            raise bad("table_height", "None or a finite height (m)")
+        for name in ("weights", "polish_weights"):
+            w = getattr(self, name)
+            if not isinstance(w, EnergyWeights):
+                raise bad(name, "an EnergyWeights")
+            vals = dataclasses.asdict(w)
+            badk = [k for k, v in vals.items() if not (np.isfinite(v) and v >= 0)]
+            if badk:
+                raise ValueError(f"SynthesisConfig.{name}: weights must be finite and >= 0, "
+                                 f"got {', '.join(f'{k}={vals[k]!r}' for k in badk)}")
+
 
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)

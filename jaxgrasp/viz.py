@@ -63,8 +63,16 @@ def _best_first(gs: Any) -> np.ndarray:
     return np.lexsort((energy, ~success))
 
 
+def _check_size(size: Any) -> None:
+    if not (isinstance(size, (int, np.integer)) and not isinstance(size, bool)
+            and 16 <= size <= 4096):
+        raise ValueError(f"image size must be an integer number of pixels in [16, 4096], "
+                         f"got {size!r}")
+
+
 def render_grasp_images(gs: Any, indices: Any, size: int = 320) -> list[np.ndarray]:
     """One (size, size, 3) image per grasp index, at the grasp configuration."""
+    _check_size(size)
     import mujoco
 
     from .validate import build_scene, make_plan
@@ -81,6 +89,9 @@ def render_grasp_images(gs: Any, indices: Any, size: int = 320) -> list[np.ndarr
         if renderer is None or renderer.model is not m:
             if renderer is not None:
                 renderer.close()
+            # MuJoCo's offscreen buffer is 640 x 480 unless the model asks for more.
+            m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), size)
+            m.vis.global_.offheight = max(int(m.vis.global_.offheight), size)
             renderer = mujoco.Renderer(m, size, size)
         d = mujoco.MjData(m)
         sl = slice(int(i), int(i) + 1)
@@ -114,6 +125,9 @@ def render_grasps(gs: Any, path: str, num: int = 9, size: int = 320) -> str:
     """Render the best `num` grasps of a `GraspSet` into a PNG grid at `path`."""
     if len(gs) == 0:
         raise ValueError("the grasp file holds no grasps to render")
+    if not (isinstance(num, (int, np.integer)) and not isinstance(num, bool) and num >= 1):
+        raise ValueError(f"the number of grasps to render must be an integer >= 1, got {num!r}")
+    _check_size(size)
     order = _best_first(gs)[:num]
     write_png(path, grid(render_grasp_images(gs, order, size)))
     return path

@@ -57,8 +57,21 @@ def test_errors(tmp_path):
         load_grasps(str(tmp_path / "missing.npz"))
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
-    with pytest.raises(ValueError, match="not a readable"):
-        load_grasps(str(bad))
+    with pytest.raises(ValueError, match="is not an .npz archive"):
+        load_grasps(str(bad))  # was NumPy's "contains pickled (object) data"
+    np.save(tmp_path / "array.npy", np.zeros(3))
+    with pytest.raises(ValueError, match="is not an .npz archive"):
+        load_grasps(str(tmp_path / "array.npy"))
+    good = tmp_path / "good.npz"
+    save_grasps(str(good), _grasps())
+    with open(str(good) + ".json", "w") as f:
+        f.write("{truncated")
+    with pytest.raises(ValueError, match="sidecar .* is not readable JSON"):
+        load_grasps(str(good))
+    with open(str(good) + ".json", "w") as f:
+        f.write("[1, 2]")
+    with pytest.raises(ValueError, match="must hold a JSON object"):
+        load_grasps(str(good))
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(ValueError, match="lacks the grasp fields"):
         load_grasps(str(tmp_path / "other.npz"))

@@ -13,7 +13,7 @@ from jax.test_util import check_grads
 import jaxgrasp as jg
 from jaxgrasp import geometry, io
 from jaxgrasp.cli import main as cli_main
-from jaxgrasp.energy import TERMS, energy_terms, total_energy
+from jaxgrasp.energy import TERMS, EnergyWeights, energy_terms, total_energy
 from jaxgrasp.synthesis import (
     SynthesisConfig,
     _final_terms,
@@ -308,15 +308,43 @@ def test_cli_writes_a_grasp_file(tmp_path, capsys):
         (["--object", "sphere:-1"], "sphere"),
         (["--hold", "-1"], "--hold must be a finite weight >= 0"),
         (["--hold", "nan"], "--hold must be a finite weight >= 0"),
+        # Each of these was a ZeroDivisionError, a NumPy message or a silent run before
+        # SynthesisConfig checked its fields.
+        (["--num", "0"], "--num must be an integer >= 1, got 0"),
+        (["--num", "-3"], "--num must be an integer >= 1, got -3"),
+        (["--batch-size", "0"], "--batch-size must be an integer >= 1"),
+        (["--steps", "-1"], "--steps must be an integer >= 0"),
+        (["--mu", "-0.5"], "--mu must be a finite number > 0"),
+        (["--mu", "nan"], "--mu must be a finite number > 0"),
+        (["--contacts", "0"], "--contacts must be omitted (one contact per finger) or an "
+                              "integer >= 1"),
     ],
 )
 def test_cli_bad_input_is_a_clear_error(argv, message, tmp_path, capsys):
-    rc = cli_main(["synthesize", *argv, "--num", "2", "--steps", "2", "--validate", "none",
+    rc = cli_main(["synthesize", "--num", "2", "--steps", "2", *argv, "--validate", "none",
                    "--out", str(tmp_path / "x.npz"), "--quiet"])
     assert rc == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     assert not os.path.exists(tmp_path / "x.npz")
+
+
+@pytest.mark.parametrize(
+    "kw, message",
+    [
+        (dict(object_collision="hul"), "object_collision must be 'hull', 'coacd' or None"),
+        (dict(hand_mesh="box"), "hand_mesh must be 'bounding' or 'hull'"),
+        (dict(contact_model="point"), "contact_model must be None, 'frictionless'"),
+        (dict(num=4.0), "num must be an integer >= 1"),
+        (dict(init_distance=(0.02, 0.0)), "init_distance must be a finite"),
+        (dict(switch_prob=1.5), "switch_prob must be a probability"),
+        (dict(squeeze_force=0.0), "squeeze_force must be a finite number > 0"),
+        (dict(weights=EnergyWeights(fc=float("nan"))), r"weights must be finite .* fc=nan"),
+    ],
+)
+def test_config_rejects_bad_settings(kw, message):
+    with pytest.raises(ValueError, match=message):
+        SynthesisConfig(**kw)
 
 
 def test_cli_accepts_an_open_mesh_where_only_its_hull_is_used(tmp_path, capsys):

@@ -51,3 +51,10 @@ def test_render_a_grasp(tmp_path):
         raise
     img = _read_png(path)
     assert img.shape[0] >= 64 and img.std() > 1.0  # not a blank frame
+    # Larger than MuJoCo's default 640-pixel offscreen buffer (was MuJoCo's error).
+    render_grasps(gs, path, num=1, size=700)
+    assert _read_png(path).shape[0] >= 700
+    for kw, msg in ((dict(num=0), "integer >= 1"), (dict(num=-2), "integer >= 1"),
+                    (dict(size=0), r"in \[16, 4096\]"), (dict(size=32.5), "integer")):
+        with pytest.raises(ValueError, match=msg):
+            render_grasps(gs, path, **{"num": 1, "size": 64, **kw})
