@@ -350,6 +350,11 @@ def test_bad_inputs_give_clear_errors():
     wide = GraspSet(**{**bad.__dict__, "hand": "allegro"})
     with pytest.raises(ValueError, match="16 joints"):
         validate_grasps(wide)
+    three = jaw_grasps(np.full(3, 0.035), np.full(3, 0.02), np.full(3, 0.01))
+    three.grasp_qpos[2, 7] = np.nan
+    with pytest.raises(ValueError, match=r"grasp_qpos has non-finite values .* in 1 of 3 "
+                                         r"grasps \(indices 2\)"):
+        validate_grasps(three)
 
 
 # ------------------------------------------------------------------ C vs MJX agreement

@@ -191,6 +191,14 @@ def validate_grasps(
     if not isinstance(gs, GraspSet):
         raise TypeError(f"validate_grasps takes a GraspSet, got {type(gs).__name__}")
     N = len(gs)
+    for name in ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos", "obj_pose"):
+        rows = np.flatnonzero(~np.all(np.isfinite(getattr(gs, name)), axis=-1))
+        if len(rows):  # name the grasps: make_plan sees chunks, not the file's indices
+            shown = ", ".join(map(str, rows[:8])) + (" ..." if len(rows) > 8 else "")
+            raise ValueError(
+                f"{name} has non-finite values (NaN or inf) in {len(rows)} of {N} grasps "
+                f"(indices {shown}); fix them or leave them out, e.g. gs.select(mask)"
+            )
     out = dict(
         success=np.zeros(N, bool),
         displacement=np.full((N, 6), np.nan),
