@@ -57,6 +57,10 @@ def _add_synthesize(sub: Any) -> None:
                    "candidates (distinct); omitted: one contact per finger (the default held "
                    "more grasps in physics: Menagerie Allegro + mustard, 128, 50%% vs 30%% "
                    "at K=6)")
+    p.add_argument("--palm-contact", action="store_true",
+                   help="one more contact on the palm (power grasps). Held about as many "
+                        "grasps in physics (66 -> 67%% pooled over 5 Allegro/Shadow rows, "
+                        "experiments/ablation_palm.py) with a third fewer status-ok grasps")
     p.add_argument("--mu", type=float, default=d.mu, help="friction coefficient for the metric")
     p.add_argument("--collision", choices=["hull", "coacd", "mesh"], default="hull",
                    help="object shape a mesh is optimized against and validated with: its "
@@ -103,6 +107,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
                               batch_size=args.batch_size, n_contacts=args.contacts,
                               mu=args.mu).items() if v is not None
     }
+    overrides["palm_contact"] = args.palm_contact
     overrides["object_collision"] = None if args.collision == "mesh" else args.collision
     overrides["hand_mesh"] = args.hand_mesh
     if args.hold < 0 or not np.isfinite(args.hold):

@@ -99,6 +99,15 @@ class SynthesisConfig:
     # Measured, Menagerie Allegro + mustard, 128 candidates, seed 0: per finger held 50%
     # in physics (status ok 92), K = 6 held 30% (status ok 50).
     n_contacts: int | None = None
+    # One more contact on the palm's inner face (its own slot among the palm's
+    # candidates; with ``n_contacts=K`` they join the shared pool): power grasps that
+    # press the object against the palm. Off by default: `experiments/ablation_palm.py`
+    # (64 candidates, seed 1, servo squeeze, C validation), held raw off -> on: Menagerie
+    # Allegro + mustard 65.6 -> 75.0%, + soup can 90.6 -> 79.7%, + random_000 62.5 ->
+    # 59.4%; Shadow + mustard 45.3 -> 45.3%, + soup can 65.6 -> 76.6%; pooled 65.9 ->
+    # 67.2% (within the +-4-7 points per row of such runs) while status ok fell 248 ->
+    # 165 of 320 (the palm often ends > 2 mm off the surface).
+    palm_contact: bool = False
     mu: float = 0.6  # friction used by the metric (the validation protocol's 0.6)
     # None: point contacts with friction, or soft fingers when there are < 3 contacts
     # (two point contacts can never resist a torque about the line between them).
@@ -207,6 +216,8 @@ class SynthesisConfig:
                 raise bad(name, f"an integer >= {lo}")
         if self.n_contacts is not None and not (is_int(self.n_contacts) and self.n_contacts >= 1):
             raise bad("n_contacts", "None (one contact per finger) or an integer >= 1")
+        if not isinstance(self.palm_contact, (bool, np.bool_)):
+            raise bad("palm_contact", "True or False")
         if not is_int(self.seed):
             raise bad("seed", "an integer")
         positive = ("mu", "lr_translation", "lr_rotation", "lr_joints", "lr_decay",
@@ -298,7 +309,7 @@ def build_problem(
         obj = _geometry.collision_object(obj, config.object_collision)
     geom = _collision.hand_geometry(hand_spec if isinstance(hand_spec, str) else hand.source, hand,
                                     mesh=config.hand_mesh)
-    cands = _collision.contact_candidates(geom, hand)
+    cands = _collision.contact_candidates(geom, hand, include_palm=config.palm_contact)
     hs = _collision.hand_surface_points(geom, config.n_hand_points_per_geom)
     cores = _collision.hand_core_points(geom, config.core_spacing)
     op, _ = _geometry.sample_surface(obj, config.n_object_points, seed=config.seed)
@@ -306,6 +317,8 @@ def build_problem(
     fingers = sorted({f for f in cands.finger if f >= 0})
     if K is None:
         groups = [[m for m, f in enumerate(cands.finger) if f == g] for g in fingers]
+        if config.palm_contact:
+            groups.append([m for m, f in enumerate(cands.finger) if f == -1])
     else:
         groups = [list(range(len(cands.body)))] * int(K)
     if not groups or any(not g for g in groups):

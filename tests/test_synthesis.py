@@ -52,6 +52,21 @@ def test_problem_has_one_contact_slot_per_finger(problem):
     assert np.all(q_c <= np.asarray(prob.hand.joint_upper))
 
 
+def test_palm_contact_adds_a_slot_on_the_palm(sphere, problem):
+    prob, info = build_problem("allegro", sphere, dataclasses.replace(CONFIG, palm_contact=True))
+    slots, counts = np.asarray(prob.contact_slots), np.asarray(prob.contact_counts)
+    assert slots.shape[0] == 5  # four fingers + the palm
+    palm = [prob.hand.body_names[prob.cand_body[m]] for m in slots[4, :counts[4]]]
+    assert counts[4] > 0 and set(palm) == {"palm"}
+    for k in range(4):  # the finger slots are the default's
+        fingers = {prob.hand.body_names[prob.cand_body[m]] for m in slots[k, :counts[k]]}
+        assert "palm" not in fingers
+    np.testing.assert_array_equal(slots[:4, :counts[:4].max()],
+                                  np.asarray(problem[0].contact_slots)[:, :counts[:4].max()])
+    st = initialize(prob, info, 4, CONFIG, seed=1)
+    assert np.all(np.isin(np.asarray(st.contact_idx)[:, 4], slots[4, :counts[4]]))
+
+
 def test_initialization_is_reproducible_and_faces_the_object(problem):
     prob, info = problem
     a = initialize(prob, info, 8, CONFIG, seed=1)
