@@ -36,11 +36,14 @@ OBJS = {"mustard": "ycb_006_mustard_bottle.obj", "can": "ycb_005_tomato_soup_can
         "mug": "pb_mug.obj", "duck": "pb_duck.obj", "sphere": "pb_sphere_6cm.obj"}
 
 
-def run(hand: str, obj_path: str, num: int, seed: int, palm: bool) -> dict:
+def run(hand: str, obj_path: str, num: int, seed: int, palm: bool, **overrides) -> dict:
+    """Synthesize, servo-squeeze and validate one row; ``overrides``: more
+    `SynthesisConfig` fields (experiments/ablation_init_pool.py uses this)."""
     from jaxgrasp import geometry, io, validate
     from jaxgrasp.synthesis import SynthesisConfig, synthesize
 
-    cfg = SynthesisConfig(num=num, seed=seed, batch_size=min(num, 128), palm_contact=palm)
+    cfg = SynthesisConfig(num=num, seed=seed, batch_size=min(num, 128), palm_contact=palm,
+                          **overrides)
     obj = geometry.load_object(obj_path, allow_open=True)
     t0 = time.perf_counter()
     r = synthesize(hand, obj, cfg, progress=False)

@@ -13,6 +13,9 @@ Choices (documented defaults; nothing is tuned per hand or per object):
   ``w`` (reset to zero each step) and the rotation is retracted ``R <- R exp(w)`` with
   `jaxgrasp.lie.so3_exp`; translation and joints are plain Euclidean parameters. Adam
   with per-group learning rates (metres and radians differ) and an exponential decay.
+* Initial wrist poses face the surface at samples weighted toward approaches across the
+  object's thin side (``init_pool``, `least_width_across`): the hand must span what it
+  closes over.
 * Joint limits by projection (`optax.projections.projection_box`).
 * Two phases in one compiled block: the search (``steps``, contact switching, the main
   weights), then a polish (``polish_steps`` without switching, a fresh Adam at smaller
@@ -124,6 +127,21 @@ class SynthesisConfig:
     temperature_final: float = 1e-3
     init_distance: tuple[float, float] = (0.0, 0.02)  # grasp centre off the surface (m)
     init_cone_deg: float = 25.0  # approach jitter around the surface normal
+    # Approaches across the object's thin side: ``init_pool`` x num surface samples are
+    # drawn and num kept, each with weight exp(-w / init_width_scale) (Gumbel top-k), w
+    # the object's least width across the approach (over in-plane directions; the hand
+    # must span it). 1: every sample kept (uniform on the surface, as DexGraspNet).
+    # Uniform samples put half the Allegro approaches to the cracker box on its broad
+    # faces (closing over 16 cm): 17% of those held against 39-50% from its narrow
+    # sides. `experiments/ablation_init_pool.py`, 64 candidates per row, pool 1 -> 2, held
+    # raw: cracker box Allegro 31.2 -> 48.4% / 26.6 -> 40.6% (seeds 1 / 2), Shadow 12.5 ->
+    # 40.6% / 17.2 -> 15.6%; mustard Allegro 65.6 -> 68.8% / 68.8 -> 56.2%, Shadow 45.3 ->
+    # 51.6% / 45.3 -> 51.6%; seed 1: soup can Allegro 90.6 -> 81.2%, Shadow 65.6 ->
+    # 79.7%, random_000 62.5 -> 60.9%. Pooled over the 11 rows 48.3 -> 54.1%; the box
+    # rows 21.9 -> 36.3%, the other 7 63.4 -> 64.3% (a cylinder's widths are all alike,
+    # so there the pool only re-draws: +-7-9 points is that noise).
+    init_pool: float = 2.0
+    init_width_scale: float = 0.01  # m
     init_joint_jitter: float = 0.15  # rad
     n_hand_points_per_geom: int = 12
     # Core points of the hand primitives (capsule axes, box cores), at most this far
@@ -220,7 +238,7 @@ class SynthesisConfig:
             raise bad("palm_contact", "True or False")
         if not is_int(self.seed):
             raise bad("seed", "an integer")
-        positive = ("mu", "lr_translation", "lr_rotation", "lr_joints", "lr_decay",
+        positive = ("mu", "init_width_scale", "lr_translation", "lr_rotation", "lr_joints", "lr_decay",
                     "temperature", "temperature_final", "core_spacing", "polish_lr_scale",
                     "squeeze_force", "max_penetration", "max_contact_distance")
         for name in positive:
@@ -233,6 +251,8 @@ class SynthesisConfig:
             if not (isinstance(v, (int, float, np.floating, np.integer))
                     and np.isfinite(v) and v >= 0):
                 raise bad(name, "a finite number >= 0")
+        if not (np.isfinite(self.init_pool) and self.init_pool >= 1.0):
+            raise bad("init_pool", "a finite number >= 1 (1: no preference)")
         if not (0.0 <= self.switch_prob <= 1.0):
             raise bad("switch_prob", "a probability in [0, 1]")
         if not np.isfinite(self.penetration_margin):
@@ -434,6 +454,34 @@ def _any_perpendicular(a: np.ndarray) -> np.ndarray:
     return p / np.linalg.norm(p)
 
 
+def least_width_across(points: np.ndarray, directions: np.ndarray, n_angles: int = 36) -> np.ndarray:
+    """(B,) least width of a point set across each direction: over ``n_angles`` unit
+    vectors u perpendicular to direction b, the least ``max(points @ u) - min(points @ u)``
+    (the narrowest span a hand approaching along b must close over).
+
+    Args:
+        points: (P, 3) object surface samples.
+        directions: (B, 3) approach directions (need not be unit).
+    """
+    d = np.asarray(directions, np.float64)
+    norm = np.linalg.norm(d, axis=-1, keepdims=True)
+    if d.ndim != 2 or d.shape[-1] != 3 or not np.all(np.isfinite(norm) & (norm > 0)):
+        raise ValueError(f"directions must be (B, 3), finite and non-zero, got shape {d.shape}")
+    d = d / norm
+    helper = np.where(np.abs(d[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    e1 = np.cross(d, helper)
+    e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
+    e2 = np.cross(d, e1)
+    th = np.linspace(0.0, np.pi, n_angles, endpoint=False)
+    U = np.cos(th)[None, :, None] * e1[:, None] + np.sin(th)[None, :, None] * e2[:, None]
+    P = np.asarray(points, np.float64)
+    out = np.empty(len(d))
+    for s in range(0, len(d), 256):  # (256, A, P) at a time: bounded memory
+        proj = np.einsum("pi,bai->bap", P, U[s: s + 256])
+        out[s: s + 256] = (proj.max(-1) - proj.min(-1)).min(-1)
+    return out
+
+
 def initialize(
     problem: GraspProblem, info: dict[str, Any], num: int, config: SynthesisConfig, seed: int
 ) -> GraspBatch:
@@ -446,8 +494,14 @@ def initialize(
     """
     rng = np.random.default_rng(seed)
     obj_pts = np.asarray(problem.object_points)
-    pts, normals = _geometry.sample_surface(problem.obj, num, seed=seed + 7919)
+    n_pool = max(num, int(math.ceil(num * config.init_pool)))
+    pts, normals = _geometry.sample_surface(problem.obj, n_pool, seed=seed + 7919)
     pts, normals = np.asarray(pts), np.asarray(normals)
+    if n_pool > num:
+        w = least_width_across(obj_pts, normals)
+        key = rng.gumbel(size=n_pool) - w / config.init_width_scale
+        keep = np.sort(np.argsort(-key, kind="stable")[:num])
+        pts, normals = pts[keep], normals[keep]
     # Approach direction: -n jittered uniformly within a cone.
     cone = math.radians(config.init_cone_deg)
     cos_t = rng.uniform(math.cos(cone), 1.0, num)

@@ -67,6 +67,40 @@ def test_palm_contact_adds_a_slot_on_the_palm(sphere, problem):
     assert np.all(np.isin(np.asarray(st.contact_idx)[:, 4], slots[4, :counts[4]]))
 
 
+def test_least_width_across_a_box_and_its_batch():
+    from jaxgrasp.synthesis import least_width_across
+
+    half = np.array([0.035, 0.08, 0.105])
+    corners = np.array(np.meshgrid(*[[-1, 1]] * 3, indexing="ij")).reshape(3, -1).T * half
+    # Along x the hand closes over the 16 cm side; along y or z over the 7 cm one.
+    np.testing.assert_allclose(least_width_across(corners, np.eye(3), n_angles=36),
+                               [0.16, 0.07, 0.07], atol=1e-12)
+    dirs = np.random.default_rng(0).normal(size=(5, 3))
+    batch = least_width_across(corners, dirs)
+    loop = [least_width_across(corners, d[None])[0] for d in dirs]
+    np.testing.assert_allclose(batch, loop, rtol=0, atol=0)
+    assert np.all(batch >= 0.07 - 1e-12) and np.all(batch <= np.linalg.norm(2 * half))
+    with pytest.raises(ValueError, match="non-zero"):
+        least_width_across(corners, np.zeros((1, 3)))
+
+
+def test_init_pool_prefers_approaches_across_the_thin_side():
+    """A flat box: uniform surface samples approach its broad faces (across the 16 cm
+    side) about half the time; the width-weighted pool almost never."""
+    box = geometry.load_object("box:0.035,0.08,0.105")
+    counts = {}
+    for pool in (1.0, 3.0):
+        cfg = dataclasses.replace(CONFIG, init_pool=pool, init_cone_deg=0.0)
+        prob, info = build_problem("allegro", box, cfg)
+        a = initialize(prob, info, 64, cfg, seed=2)
+        b = initialize(prob, info, 64, cfg, seed=2)
+        np.testing.assert_array_equal(a.t, b.t)  # reproducible
+        approach = np.einsum("bij,j->bi", np.asarray(a.R), info["approach"])
+        counts[pool] = int(np.sum(np.abs(approach[:, 0]) > 0.9))  # along the thin x axis
+    assert counts[1.0] >= 20, counts
+    assert counts[3.0] <= 3, counts
+
+
 def test_initialization_is_reproducible_and_faces_the_object(problem):
     prob, info = problem
     a = initialize(prob, info, 8, CONFIG, seed=1)
