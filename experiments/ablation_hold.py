@@ -28,45 +28,21 @@ import argparse
 import dataclasses
 import json
 import os
-import time
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-OBJECTS = os.path.join(HERE, "..", "..", "shared", "objects")
-_MENAGERIE = os.path.join(HERE, "..", "..", "shared", "menagerie")
-if os.path.isdir(_MENAGERIE):
-    os.environ.setdefault("MENAGERIE_ROOT", os.path.abspath(_MENAGERIE))
-HANDS = {"allegro": "menagerie:wonik_allegro/right_hand",
-         "shadow": "menagerie:shadow_hand/right_hand",
-         "leap": "menagerie:leap_hand/right_hand"}
-OBJS = {"mustard": "ycb_006_mustard_bottle.obj", "can": "ycb_005_tomato_soup_can.obj",
-        "random_000": "pb_random_000.obj", "cracker": "ycb_003_cracker_box.obj",
-        "mug": "pb_mug.obj"}
+from _rows import HANDS, HERE, OBJECTS, OBJS, synthesize_and_validate  # noqa: E402
+
 DIRS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]])
 
 
 def run(hand: str, obj_path: str, num: int, seed: int, w_search: float, w_polish: float):
-    from jaxgrasp import geometry, io, validate
-    from jaxgrasp.synthesis import SynthesisConfig, synthesize
+    from jaxgrasp.synthesis import SynthesisConfig
 
     d = SynthesisConfig()
-    cfg = SynthesisConfig(num=num, seed=seed, batch_size=min(num, 128),
-                          weights=dataclasses.replace(d.weights, hold=w_search),
-                          polish_weights=dataclasses.replace(d.polish_weights, hold=w_polish))
-    obj = geometry.load_object(obj_path, allow_open=True)
-    t0 = time.perf_counter()
-    r = synthesize(hand, obj, cfg, progress=False)
-    t_syn = time.perf_counter() - t0
-    extras = {k: v for k, v in r.items() if isinstance(v, np.ndarray) and v.shape[:1] == (num,)
-              and k not in ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos")}
-    gs = io.GraspSet(hand=hand, joint_names=r["problem"].hand.joint_names, obj_path=obj_path,
-                     obj_scale=1.0, obj_pose=[0, 0, 0, 1, 0, 0, 0],
-                     pregrasp_qpos=r["pregrasp_qpos"], grasp_qpos=r["grasp_qpos"],
-                     squeeze_qpos=r["squeeze_qpos"], extras=extras,
-                     meta={"settings": r["info"]["config"]})
-    gs = validate.validate_grasps(validate.servo_squeeze(gs), backend="mujoco", progress=False)
-    return r, gs, t_syn
+    return synthesize_and_validate(
+        hand, obj_path, num, seed, weights=dataclasses.replace(d.weights, hold=w_search),
+        polish_weights=dataclasses.replace(d.polish_weights, hold=w_polish))
 
 
 def need_exact(points, normals, mu, com):

@@ -18,10 +18,10 @@ experiments/results/ablation_init_pool.json.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 
-from ablation_palm import HANDS, HERE, OBJECTS, OBJS, run
+from _rows import (HANDS, HERE, OBJECTS, OBJS, print_pooled, summary,
+                   synthesize_and_validate, write_json)
 
 
 def main() -> None:
@@ -41,24 +41,16 @@ def main() -> None:
         h, o = pair.split(":")
         for seed in a.seeds:
             for pool in a.pools:
-                r = run(HANDS[h], os.path.join(OBJECTS, OBJS[o]), a.num, seed, False,
-                        init_pool=pool)
+                _, gs, t_syn = synthesize_and_validate(
+                    HANDS[h], os.path.join(OBJECTS, OBJS[o]), a.num, seed, init_pool=pool)
+                r = summary(gs, t_syn)
                 r.update(hand=h, object=o, seed=seed, pool=pool, num=a.num)
                 rows.append(r)
                 print(f"{h:8} {o:11} {seed:4} {pool:5g} {r['status_ok']:4} "
                       f"{100 * r['held_raw']:8.1f}% {100 * r['held_ok']:7.1f}% "
                       f"{r['synth_s']:8.0f}", flush=True)
-    for pool in a.pools:
-        sel = [r for r in rows if r["pool"] == pool]
-        n = sum(r["num"] for r in sel)
-        held = sum(r["held_raw"] * r["num"] for r in sel) / n
-        print(f"pooled init_pool={pool:g}: status ok {sum(r['status_ok'] for r in sel)} of "
-              f"{n}, held raw {100 * held:.1f}%")
-    os.makedirs(os.path.dirname(a.out), exist_ok=True)
-    tmp = a.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(rows, f, indent=1)
-    os.replace(tmp, a.out)
+    print_pooled(rows, "pool")
+    write_json(a.out, rows)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,72 @@
+"""What the ablation scripts share: one row = synthesize, the CLI's servo squeeze, C
+validation; pooled summaries; the atomic JSON write. (A helper, not an experiment.)"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+OBJECTS = os.path.join(HERE, "..", "..", "shared", "objects")
+_MENAGERIE = os.path.join(HERE, "..", "..", "shared", "menagerie")
+if os.path.isdir(_MENAGERIE):
+    os.environ.setdefault("MENAGERIE_ROOT", os.path.abspath(_MENAGERIE))
+HANDS = {"allegro": "menagerie:wonik_allegro/right_hand",
+         "shadow": "menagerie:shadow_hand/right_hand",
+         "leap": "menagerie:leap_hand/right_hand"}
+OBJS = {"mustard": "ycb_006_mustard_bottle.obj", "can": "ycb_005_tomato_soup_can.obj",
+        "random_000": "pb_random_000.obj", "cracker": "ycb_003_cracker_box.obj",
+        "mug": "pb_mug.obj", "duck": "pb_duck.obj", "sphere": "pb_sphere_6cm.obj"}
+
+
+def synthesize_and_validate(hand: str, obj_path: str, num: int, seed: int, **overrides):
+    """`SynthesisConfig(num, seed, batch_size=min(num, 128), **overrides)`, then the CLI's
+    servo squeeze and C validation. Returns (synthesis result, labelled GraspSet,
+    synthesis seconds with compilation)."""
+    from jaxgrasp import geometry, io, validate
+    from jaxgrasp.synthesis import SynthesisConfig, synthesize
+
+    cfg = SynthesisConfig(num=num, seed=seed, batch_size=min(num, 128), **overrides)
+    obj = geometry.load_object(obj_path, allow_open=True)
+    t0 = time.perf_counter()
+    r = synthesize(hand, obj, cfg, progress=False)
+    t_syn = time.perf_counter() - t0
+    extras = {k: v for k, v in r.items() if isinstance(v, np.ndarray) and v.shape[:1] == (num,)
+              and k not in ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos")}
+    gs = io.GraspSet(hand=hand, joint_names=r["problem"].hand.joint_names, obj_path=obj_path,
+                     obj_scale=1.0, obj_pose=[0, 0, 0, 1, 0, 0, 0],
+                     pregrasp_qpos=r["pregrasp_qpos"], grasp_qpos=r["grasp_qpos"],
+                     squeeze_qpos=r["squeeze_qpos"], extras=extras,
+                     meta={"settings": r["info"]["config"]})
+    gs = validate.validate_grasps(validate.servo_squeeze(gs), backend="mujoco", progress=False)
+    return r, gs, t_syn
+
+
+def summary(gs, t_syn: float) -> dict:
+    """Status ok, held raw, held among status ok, median links in contact, time."""
+    ok = np.asarray(gs.extras["status"]) == 0
+    held = np.asarray(gs.extras["valid/success"], bool)
+    return dict(status_ok=int(ok.sum()), held_raw=float(held.mean()),
+                held_ok=float(held[ok].mean()) if ok.any() else float("nan"),
+                links=float(np.median(gs.extras["valid/contact_links"])), synth_s=t_syn)
+
+
+def print_pooled(rows: list[dict], key: str) -> None:
+    """Status ok and held raw pooled over the rows of each value of ``key``."""
+    for value in dict.fromkeys(r[key] for r in rows):
+        sel = [r for r in rows if r[key] == value]
+        n = sum(r["num"] for r in sel)
+        held = sum(r["held_raw"] * r["num"] for r in sel) / n
+        print(f"pooled {key}={value}: status ok {sum(r['status_ok'] for r in sel)} of {n}, "
+              f"held raw {100 * held:.1f}%")
+
+
+def write_json(path: str, data) -> None:
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=1)
+    os.replace(tmp, path)
