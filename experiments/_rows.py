@@ -64,6 +64,30 @@ def print_pooled(rows: list[dict], key: str) -> None:
               f"held raw {100 * held:.1f}%")
 
 
+def run_grid(pairs, seeds, key: str, arms, num: int, overrides, out: str) -> list[dict]:
+    """Every hand:object pair x seed x arm (``overrides(arm)``: `SynthesisConfig`
+    fields): one row each, printed as it finishes; then the pooled summary per arm and
+    the rows written to ``out``."""
+    rows = []
+    print(f"{'hand':8} {'object':11} {'seed':>4} {key:>5} {'ok':>4} {'held raw':>9} "
+          f"{'held|ok':>8} {'links':>5} {'synth s':>8}", flush=True)
+    for pair in pairs:
+        h, o = pair.split(":")
+        for seed in seeds:
+            for arm in arms:
+                _, gs, t_syn = synthesize_and_validate(
+                    HANDS[h], os.path.join(OBJECTS, OBJS[o]), num, seed, **overrides(arm))
+                r = summary(gs, t_syn)
+                r.update(hand=h, object=o, seed=seed, num=num, **{key: arm})
+                rows.append(r)
+                print(f"{h:8} {o:11} {seed:4} {str(arm):>5} {r['status_ok']:4} "
+                      f"{100 * r['held_raw']:8.1f}% {100 * r['held_ok']:7.1f}% "
+                      f"{r['links']:5.0f} {r['synth_s']:8.0f}", flush=True)
+    print_pooled(rows, key)
+    write_json(out, rows)
+    return rows
+
+
 def write_json(path: str, data) -> None:
     os.makedirs(os.path.dirname(path), exist_ok=True)
     tmp = path + ".tmp"

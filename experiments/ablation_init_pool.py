@@ -20,8 +20,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from _rows import (HANDS, HERE, OBJECTS, OBJS, print_pooled, summary,
-                   synthesize_and_validate, write_json)
+from _rows import HERE, run_grid
 
 
 def main() -> None:
@@ -34,24 +33,8 @@ def main() -> None:
         "allegro:can", "shadow:can", "allegro:random_000"])
     ap.add_argument("--out", default=os.path.join(HERE, "results", "ablation_init_pool.json"))
     a = ap.parse_args()
-    rows = []
-    print(f"{'hand':8} {'object':11} {'seed':>4} {'pool':>5} {'ok':>4} {'held raw':>9} "
-          f"{'held|ok':>8} {'synth s':>8}", flush=True)
-    for pair in a.pairs:
-        h, o = pair.split(":")
-        for seed in a.seeds:
-            for pool in a.pools:
-                _, gs, t_syn = synthesize_and_validate(
-                    HANDS[h], os.path.join(OBJECTS, OBJS[o]), a.num, seed, init_pool=pool)
-                r = summary(gs, t_syn)
-                r.update(hand=h, object=o, seed=seed, pool=pool, num=a.num)
-                rows.append(r)
-                print(f"{h:8} {o:11} {seed:4} {pool:5g} {r['status_ok']:4} "
-                      f"{100 * r['held_raw']:8.1f}% {100 * r['held_ok']:7.1f}% "
-                      f"{r['synth_s']:8.0f}", flush=True)
-    print_pooled(rows, "pool")
-    write_json(a.out, rows)
-
+    run_grid(a.pairs, a.seeds, "pool", a.pools, a.num, lambda pool: dict(init_pool=pool),
+             a.out)
 
 if __name__ == "__main__":
     main()

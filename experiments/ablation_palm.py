@@ -19,14 +19,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from _rows import (HANDS, HERE, OBJECTS, OBJS, print_pooled, summary,
-                   synthesize_and_validate, write_json)
-
-
-def run(hand: str, obj_path: str, num: int, seed: int, palm: bool, **overrides) -> dict:
-    _, gs, t_syn = synthesize_and_validate(hand, obj_path, num, seed, palm_contact=palm,
-                                           **overrides)
-    return summary(gs, t_syn)
+from _rows import HERE, run_grid
 
 
 def main() -> None:
@@ -38,22 +31,8 @@ def main() -> None:
                                                    "allegro:random_000"])
     ap.add_argument("--out", default=os.path.join(HERE, "results", "ablation_palm.json"))
     a = ap.parse_args()
-    rows = []
-    print(f"{'hand':8} {'object':11} {'seed':>4} {'palm':>5} {'ok':>4} {'held raw':>9} "
-          f"{'held|ok':>8} {'links':>5} {'synth s':>8}", flush=True)
-    for pair in a.pairs:
-        h, o = pair.split(":")
-        for seed in a.seeds:
-            for palm in (False, True):
-                r = run(HANDS[h], os.path.join(OBJECTS, OBJS[o]), a.num, seed, palm)
-                r.update(hand=h, object=o, seed=seed, palm=palm, num=a.num)
-                rows.append(r)
-                print(f"{h:8} {o:11} {seed:4} {str(palm):>5} {r['status_ok']:4} "
-                      f"{100 * r['held_raw']:8.1f}% {100 * r['held_ok']:7.1f}% "
-                      f"{r['links']:5.0f} {r['synth_s']:8.0f}", flush=True)
-    print_pooled(rows, "palm")
-    write_json(a.out, rows)
-
+    run_grid(a.pairs, a.seeds, "palm", (False, True), a.num,
+             lambda palm: dict(palm_contact=palm), a.out)
 
 if __name__ == "__main__":
     main()
