@@ -45,13 +45,23 @@ def synthesize_and_validate(hand: str, obj_path: str, num: int, seed: int, **ove
     return r, gs, t_syn
 
 
-def summary(gs, t_syn: float) -> dict:
-    """Status ok, held raw, held among status ok, median links in contact, time."""
+def summary(gs, t_syn: float, hand=None) -> dict:
+    """Status ok, held raw, held among status ok, median links in contact, time; with
+    ``hand`` (a HandModel) also the diversity of the status-ok grasps as bench_synthesis
+    reports it (PCA1 explained-variance ratio, joint-angle entropy with 10 bins)."""
     ok = np.asarray(gs.extras["status"]) == 0
     held = np.asarray(gs.extras["valid/success"], bool)
-    return dict(status_ok=int(ok.sum()), held_raw=float(held.mean()),
-                held_ok=float(held[ok].mean()) if ok.any() else float("nan"),
-                links=float(np.median(gs.extras["valid/contact_links"])), synth_s=t_syn)
+    out = dict(status_ok=int(ok.sum()), held_raw=float(held.mean()),
+               held_ok=float(held[ok].mean()) if ok.any() else float("nan"),
+               links=float(np.median(gs.extras["valid/contact_links"])), synth_s=t_syn)
+    if hand is not None:
+        from bench_synthesis import joint_entropy, pca_first_ratio
+
+        qpos = np.asarray(gs.grasp_qpos)[ok]
+        out["pca1"] = pca_first_ratio(qpos)
+        out["entropy_bits"] = joint_entropy(qpos[:, 7:], np.asarray(hand.joint_lower),
+                                            np.asarray(hand.joint_upper), 10)
+    return out
 
 
 def print_pooled(rows: list[dict], key: str) -> None:
@@ -60,8 +70,12 @@ def print_pooled(rows: list[dict], key: str) -> None:
         sel = [r for r in rows if r[key] == value]
         n = sum(r["num"] for r in sel)
         held = sum(r["held_raw"] * r["num"] for r in sel) / n
+        div = ""
+        if all("pca1" in r for r in sel):
+            div = (f", mean PCA1 {np.nanmean([r['pca1'] for r in sel]):.3f}, mean entropy "
+                   f"{np.nanmean([r['entropy_bits'] for r in sel]):.2f} bits")
         print(f"pooled {key}={value}: status ok {sum(r['status_ok'] for r in sel)} of {n}, "
-              f"held raw {100 * held:.1f}%")
+              f"held raw {100 * held:.1f}%{div}")
 
 
 def run_grid(pairs, seeds, key: str, arms, num: int, overrides, out: str) -> list[dict]:
@@ -70,19 +84,20 @@ def run_grid(pairs, seeds, key: str, arms, num: int, overrides, out: str) -> lis
     the rows written to ``out``."""
     rows = []
     print(f"{'hand':8} {'object':11} {'seed':>4} {key:>5} {'ok':>4} {'held raw':>9} "
-          f"{'held|ok':>8} {'links':>5} {'synth s':>8}", flush=True)
+          f"{'held|ok':>8} {'links':>5} {'synth s':>8} {'PCA1':>5} {'H bits':>6}", flush=True)
     for pair in pairs:
         h, o = pair.split(":")
         for seed in seeds:
             for arm in arms:
-                _, gs, t_syn = synthesize_and_validate(
+                res, gs, t_syn = synthesize_and_validate(
                     HANDS[h], os.path.join(OBJECTS, OBJS[o]), num, seed, **overrides(arm))
-                r = summary(gs, t_syn)
+                r = summary(gs, t_syn, res["problem"].hand)
                 r.update(hand=h, object=o, seed=seed, num=num, **{key: arm})
                 rows.append(r)
                 print(f"{h:8} {o:11} {seed:4} {str(arm):>5} {r['status_ok']:4} "
                       f"{100 * r['held_raw']:8.1f}% {100 * r['held_ok']:7.1f}% "
-                      f"{r['links']:5.0f} {r['synth_s']:8.0f}", flush=True)
+                      f"{r['links']:5.0f} {r['synth_s']:8.0f} {r['pca1']:5.2f} "
+                      f"{r['entropy_bits']:6.2f}", flush=True)
     print_pooled(rows, key)
     write_json(out, rows)
     return rows

@@ -39,7 +39,9 @@ def _add_synthesize(sub: Any) -> None:
                         "'cylinder:0.03,0.06'), or a mesh file (OBJ/STL/PLY/GLB)")
     p.add_argument("--scale", type=float, default=1.0, help="object scale (e.g. 0.001 for mm meshes)")
     p.add_argument("--num", type=int, default=96, help="number of candidates to optimize")
-    p.add_argument("--seed", type=int, default=0, help="random seed (runs are deterministic)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (a run repeats exactly on the same machine and versions; "
+                        "the optimization is chaotic, so another CPU's floating-point "
+                        "rounding gives other grasps)")
     p.add_argument("--steps", type=int, default=d.steps, help="optimizer steps per candidate")
     p.add_argument("--polish-steps", type=int, default=d.polish_steps,
                    help="steps after the search that push penetration out at fixed contacts")
@@ -61,6 +63,11 @@ def _add_synthesize(sub: Any) -> None:
                    help="one more contact on the palm (power grasps). Held about as many "
                         "grasps in physics (66 -> 67%% pooled over 5 Allegro/Shadow rows, "
                         "experiments/ablation_palm.py) with a third fewer status-ok grasps")
+    p.add_argument("--init-roll", choices=["width", "uniform"], default=d.init_roll,
+                   help="roll of the initial wrist poses about the approach: 'width' turns "
+                        "the hand's grip axis (thumb against fingers, jaw against jaw) "
+                        "across the object's narrowest width there, jittered; 'uniform' "
+                        "draws it uniformly (experiments/ablation_init_roll.py)")
     p.add_argument("--mu", type=float, default=d.mu, help="friction coefficient for the metric")
     p.add_argument("--collision", choices=["hull", "coacd", "mesh"], default="hull",
                    help="object shape a mesh is optimized against and validated with: its "
@@ -110,6 +117,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
     overrides["palm_contact"] = args.palm_contact
     overrides["object_collision"] = None if args.collision == "mesh" else args.collision
     overrides["hand_mesh"] = args.hand_mesh
+    overrides["init_roll"] = args.init_roll
     if args.hold < 0 or not np.isfinite(args.hold):
         print(f"error: --hold must be a finite weight >= 0, got {args.hold}", file=sys.stderr)
         return 2

@@ -15,7 +15,8 @@ Choices (documented defaults; nothing is tuned per hand or per object):
   with per-group learning rates (metres and radians differ) and an exponential decay.
 * Initial wrist poses face the surface at samples weighted toward approaches across the
   object's thin side (``init_pool``, `least_width_across`): the hand must span what it
-  closes over.
+  closes over; each is rolled so that the hand's grip axis lies across that least width
+  (``init_roll``, `grip_axis`).
 * Joint limits by projection (`optax.projections.projection_box`).
 * Two phases in one compiled block: the search (``steps``, contact switching, the main
   weights), then a polish (``polish_steps`` without switching, a fresh Adam at smaller
@@ -142,6 +143,19 @@ class SynthesisConfig:
     # so there the pool only re-draws: +-7-9 points is that noise).
     init_pool: float = 2.0
     init_width_scale: float = 0.01  # m
+    # Roll about the approach: "width" turns the hand's grip axis (the in-plane direction
+    # that best separates its contact slots into two opposed groups, thumb against
+    # fingers, jaw against jaw; `grip_axis`) onto the object's least-width direction
+    # across the approach, either way round, jittered by +-init_roll_jitter_deg, so the
+    # hand closes over the span it was sent to; "uniform": any roll (DexGraspNet).
+    # `experiments/ablation_init_roll.py`, rows of 64, uniform -> width, held raw pooled:
+    # the 11 Allegro/Shadow rows above 57.7 -> 58.9% (status ok 501 -> 552), four LEAP
+    # rows (mustard, cracker box, can, random_000) 55.5 -> 64.1% (status ok 153 -> 136),
+    # all 15 rows 57.1 -> 60.3% (654 -> 688); per-row changes -9 to +23 points (noise at
+    # 64 is +-7-9). Diversity of the status-ok grasps, mean over the 10 rows measured
+    # both ways: PCA1 ratio 0.294 -> 0.308, joint entropy 2.63 -> 2.57 bits.
+    init_roll: str = "width"
+    init_roll_jitter_deg: float = 30.0
     init_joint_jitter: float = 0.15  # rad
     n_hand_points_per_geom: int = 12
     # Core points of the hand primitives (capsule axes, box cores), at most this far
@@ -246,11 +260,16 @@ class SynthesisConfig:
             if not (isinstance(v, (int, float, np.floating, np.integer))
                     and np.isfinite(v) and v > 0):
                 raise bad(name, "a finite number > 0")
-        for name in ("init_cone_deg", "init_joint_jitter", "pregrasp_distance"):
+        for name in ("init_cone_deg", "init_joint_jitter", "pregrasp_distance",
+                     "init_roll_jitter_deg"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float, np.floating, np.integer))
                     and np.isfinite(v) and v >= 0):
                 raise bad(name, "a finite number >= 0")
+        if self.init_roll not in ("uniform", "width"):
+            raise bad("init_roll", '"uniform" or "width"')
+        if self.init_roll_jitter_deg > 180:
+            raise bad("init_roll_jitter_deg", "a number of degrees in [0, 180]")
         if not (np.isfinite(self.init_pool) and self.init_pool >= 1.0):
             raise bad("init_pool", "a finite number >= 1 (1: no preference)")
         if not (0.0 <= self.switch_prob <= 1.0):
@@ -429,7 +448,31 @@ def approach_frame(problem: GraspProblem) -> dict[str, Any]:
         # away from its fingers): approach along the hand's root -> grasp centre instead.
         a = root_to_centre
     a = a / np.linalg.norm(a)
-    return {"q_canonical": q_c, "grasp_centre": centre, "approach": a}
+    slots, counts = np.asarray(problem.contact_slots), np.asarray(problem.contact_counts)
+    slot_x = np.stack([x[slots[k, :counts[k]]].mean(axis=0) for k in range(len(counts))])
+    return {"q_canonical": q_c, "grasp_centre": centre, "approach": a,
+            "grip_axis": grip_axis(slot_x, a)}
+
+
+def grip_axis(slot_points: np.ndarray, approach: np.ndarray, n_angles: int = 180) -> np.ndarray | None:
+    """The unit direction u perpendicular to ``approach`` along which the contact slots
+    (their centroids, (K, 3)) split into two groups with the widest gap between them:
+    the thumb against the fingers of a hand, jaw against jaw. None for fewer than two
+    slots or where all project alike (no opposition to align)."""
+    a = np.asarray(approach, np.float64)
+    X = np.asarray(slot_points, np.float64)
+    if len(X) < 2:
+        return None
+    e1 = _any_perpendicular(a)
+    e2 = np.cross(a, e1)
+    th = np.linspace(0.0, np.pi, n_angles, endpoint=False)
+    U = np.cos(th)[:, None] * e1 + np.sin(th)[:, None] * e2  # (A, 3)
+    proj = np.sort(X @ U.T, axis=0)  # (K, A)
+    gap = np.diff(proj, axis=0).max(axis=0)
+    best = int(np.argmax(gap))
+    if gap[best] < 1e-6:
+        return None
+    return U[best]
 
 
 # ---------------------------------------------------------------------------------------
@@ -454,7 +497,9 @@ def _any_perpendicular(a: np.ndarray) -> np.ndarray:
     return p / np.linalg.norm(p)
 
 
-def least_width_across(points: np.ndarray, directions: np.ndarray, n_angles: int = 36) -> np.ndarray:
+def least_width_across(
+    points: np.ndarray, directions: np.ndarray, n_angles: int = 36, *, return_direction: bool = False
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """(B,) least width of a point set across each direction: over ``n_angles`` unit
     vectors u perpendicular to direction b, the least ``max(points @ u) - min(points @ u)``
     (the narrowest span a hand approaching along b must close over).
@@ -462,6 +507,7 @@ def least_width_across(points: np.ndarray, directions: np.ndarray, n_angles: int
     Args:
         points: (P, 3) object surface samples.
         directions: (B, 3) approach directions (need not be unit).
+        return_direction: also return the (B, 3) unit u of least width (sign arbitrary).
     """
     d = np.asarray(directions, np.float64)
     norm = np.linalg.norm(d, axis=-1, keepdims=True)
@@ -476,9 +522,14 @@ def least_width_across(points: np.ndarray, directions: np.ndarray, n_angles: int
     U = np.cos(th)[None, :, None] * e1[:, None] + np.sin(th)[None, :, None] * e2[:, None]
     P = np.asarray(points, np.float64)
     out = np.empty(len(d))
+    arg = np.empty(len(d), np.int64)
     for s in range(0, len(d), 256):  # (256, A, P) at a time: bounded memory
         proj = np.einsum("pi,bai->bap", P, U[s: s + 256])
-        out[s: s + 256] = (proj.max(-1) - proj.min(-1)).min(-1)
+        span = proj.max(-1) - proj.min(-1)
+        out[s: s + 256] = span.min(-1)
+        arg[s: s + 256] = span.argmin(-1)
+    if return_direction:
+        return out, U[np.arange(len(d)), arg]
     return out
 
 
@@ -489,7 +540,8 @@ def initialize(
 
     A surface sample s with outward normal n is drawn per candidate; the hand's approach
     direction is aligned with -n jittered inside a cone of ``init_cone_deg``, rolled
-    uniformly about it, and the grasp centre placed at s + d n, d uniform in
+    about it (``init_roll``: grip axis across the least width, or uniform), and the
+    grasp centre placed at s + d n, d uniform in
     ``init_distance``. Joints: the canonical posture plus uniform jitter, clipped.
     """
     rng = np.random.default_rng(seed)
@@ -512,6 +564,17 @@ def initialize(
     d_world = np.einsum("bij,bj->bi", base, local)
     R_align = _rotation_aligning(info["approach"], d_world)
     roll = rng.uniform(-math.pi, math.pi, num)
+    g = info.get("grip_axis")
+    if config.init_roll == "width" and g is not None:
+        # Turn the grip axis onto the least-width direction u across the approach; the
+        # uniform draw above supplies which way round (its sign) and the jitter (its
+        # magnitude), so the random stream after it is the same for both settings.
+        _, u = least_width_across(obj_pts, d_world, return_direction=True)
+        g_w = np.einsum("bij,j->bi", R_align, g)  # perpendicular to d_world
+        align = np.arctan2(np.einsum("bi,bi->b", d_world, np.cross(g_w, u)),
+                           np.einsum("bi,bi->b", g_w, u))
+        jitter = (2 * np.abs(roll) / math.pi - 1) * math.radians(config.init_roll_jitter_deg)
+        roll = align + np.where(roll >= 0, 0.0, math.pi) + jitter
     R_roll = np.asarray(lie.so3_exp(jnp.asarray(d_world * roll[:, None])))
     R = np.einsum("bij,bjk->bik", R_roll, R_align)
     dist = rng.uniform(*config.init_distance, num)

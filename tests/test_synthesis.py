@@ -101,6 +101,58 @@ def test_init_pool_prefers_approaches_across_the_thin_side():
     assert counts[3.0] <= 3, counts
 
 
+def test_grip_axis_separates_opposed_slots():
+    from jaxgrasp.synthesis import grip_axis
+
+    a = np.array([0.0, 0.0, 1.0])
+    jaws = np.array([[0.0, 0.04, 0.0], [0.0, -0.04, 0.01]])
+    g = grip_axis(jaws, a)
+    assert abs(abs(g[1]) - 1.0) < 1e-12 and abs(g @ a) < 1e-12
+    # Three fingers in a row along y at x = +3 cm, a thumb at x = -5 cm: the axis is x
+    # (thumb against fingers), not the row of fingers (y).
+    hand = np.array([[0.03, -0.02, 0], [0.03, 0.0, 0], [0.03, 0.02, 0], [-0.05, 0.0, 0]])
+    g = grip_axis(hand, a)
+    assert abs(g[0]) > 0.99, g
+    assert grip_axis(hand[:1], a) is None  # one slot: nothing to align
+    assert grip_axis(np.zeros((3, 3)), a) is None  # all alike
+
+
+def test_least_width_direction_of_a_box():
+    from jaxgrasp.synthesis import least_width_across
+
+    half = np.array([0.035, 0.08, 0.105])
+    corners = np.array(np.meshgrid(*[[-1, 1]] * 3, indexing="ij")).reshape(3, -1).T * half
+    w, u = least_width_across(corners, np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),
+                              return_direction=True)
+    np.testing.assert_allclose(w, [0.07, 0.07], atol=1e-12)
+    np.testing.assert_allclose(np.abs(u[:, 0]), [1.0, 1.0], atol=1e-12)  # across x
+
+
+def test_init_roll_turns_the_grip_axis_across_the_thin_side():
+    """Approaching the flat box from its narrow sides, ``init_roll="width"`` turns the
+    hand's grip axis onto the box's thin x axis (within the roll jitter); the uniform
+    roll does not. The candidates' approach directions are unchanged."""
+    box = geometry.load_object("box:0.035,0.08,0.105")
+    R = {}
+    for mode in ("uniform", "width"):
+        cfg = dataclasses.replace(CONFIG, init_pool=3.0, init_cone_deg=0.0, init_roll=mode,
+                                  init_roll_jitter_deg=20.0)
+        prob, info = build_problem("allegro", box, cfg)
+        R[mode] = np.asarray(initialize(prob, info, 32, cfg, seed=2).R)
+    approach = {m: R[m] @ info["approach"] for m in R}
+    np.testing.assert_allclose(approach["uniform"], approach["width"], atol=1e-9)
+    g = {m: R[m] @ info["grip_axis"] for m in R}
+    narrow = np.abs(approach["width"][:, 0]) < 0.1  # not onto the broad faces
+    assert narrow.sum() >= 28
+    assert np.all(np.abs(g["width"][narrow, 0]) >= np.cos(np.radians(20.0)) - 1e-9)
+    assert np.mean(np.abs(g["uniform"][narrow, 0]) >= np.cos(np.radians(20.0))) < 0.6
+    with pytest.raises(ValueError, match="init_roll"):
+        dataclasses.replace(CONFIG, init_roll="random")
+    for bad in (-1.0, 200.0, float("nan"), "30"):
+        with pytest.raises(ValueError, match="init_roll_jitter_deg"):
+            dataclasses.replace(CONFIG, init_roll_jitter_deg=bad)
+
+
 def test_initialization_is_reproducible_and_faces_the_object(problem):
     prob, info = problem
     a = initialize(prob, info, 8, CONFIG, seed=1)
