@@ -19,7 +19,9 @@ HANDS = {"allegro": "menagerie:wonik_allegro/right_hand",
          "leap": "menagerie:leap_hand/right_hand"}
 OBJS = {"mustard": "ycb_006_mustard_bottle.obj", "can": "ycb_005_tomato_soup_can.obj",
         "random_000": "pb_random_000.obj", "cracker": "ycb_003_cracker_box.obj",
-        "mug": "pb_mug.obj", "duck": "pb_duck.obj", "sphere": "pb_sphere_6cm.obj"}
+        "mug": "pb_mug.obj", "duck": "pb_duck.obj", "sphere": "pb_sphere_6cm.obj",
+        "random_001": "pb_random_001.obj", "torus": "pb_torus.obj",
+        "toy_cylinder": "pb_toy_cylinder.obj", "toy_prism": "pb_toy_prism.obj"}
 
 
 def synthesize_and_validate(hand: str, obj_path: str, num: int, seed: int, **overrides):
