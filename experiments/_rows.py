@@ -105,6 +105,26 @@ def run_grid(pairs, seeds, key: str, arms, num: int, overrides, out: str) -> lis
     return rows
 
 
+PAIRS = ["allegro:cracker", "shadow:cracker", "allegro:mustard", "shadow:mustard",
+         "allegro:can", "shadow:can", "allegro:random_000"]
+
+
+def ablation_main(key: str, field: str, arms: list, arm_type=str, pairs=PAIRS) -> None:
+    """The command line of a one-setting ablation: ``--num``, ``--seeds``, ``--{key}s``
+    (the arms: values of `SynthesisConfig` field ``field``), ``--pairs``, ``--out``
+    (default results/ablation_<field>.json); then `run_grid`."""
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--num", type=int, default=64)
+    ap.add_argument("--seeds", type=int, nargs="*", default=[1])
+    ap.add_argument(f"--{key}s", type=arm_type, nargs="*", default=list(arms), dest="arms")
+    ap.add_argument("--pairs", nargs="*", default=list(pairs))
+    ap.add_argument("--out", default=os.path.join(HERE, "results", f"ablation_{field}.json"))
+    a = ap.parse_args()
+    run_grid(a.pairs, a.seeds, key, a.arms, a.num, lambda v: {field: v}, a.out)
+
+
 def write_json(path: str, data) -> None:
     os.makedirs(os.path.dirname(path), exist_ok=True)
     tmp = path + ".tmp"

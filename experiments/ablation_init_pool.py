@@ -17,24 +17,7 @@ experiments/results/ablation_init_pool.json.
 
 from __future__ import annotations
 
-import argparse
-import os
-
-from _rows import HERE, run_grid
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--num", type=int, default=64)
-    ap.add_argument("--seeds", type=int, nargs="*", default=[1])
-    ap.add_argument("--pools", type=float, nargs="*", default=[1.0, 2.0])
-    ap.add_argument("--pairs", nargs="*", default=[
-        "allegro:cracker", "shadow:cracker", "allegro:mustard", "shadow:mustard",
-        "allegro:can", "shadow:can", "allegro:random_000"])
-    ap.add_argument("--out", default=os.path.join(HERE, "results", "ablation_init_pool.json"))
-    a = ap.parse_args()
-    run_grid(a.pairs, a.seeds, "pool", a.pools, a.num, lambda pool: dict(init_pool=pool),
-             a.out)
+from _rows import ablation_main
 
 if __name__ == "__main__":
-    main()
+    ablation_main("pool", "init_pool", [1.0, 2.0], float)

@@ -20,25 +20,7 @@ experiments/results/ablation_init_roll.json.
 
 from __future__ import annotations
 
-import argparse
-import os
-
-from _rows import HERE, run_grid
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--num", type=int, default=64)
-    ap.add_argument("--seeds", type=int, nargs="*", default=[1])
-    ap.add_argument("--rolls", nargs="*", default=["uniform", "width"])
-    ap.add_argument("--pairs", nargs="*", default=[
-        "allegro:cracker", "shadow:cracker", "allegro:mustard", "shadow:mustard",
-        "allegro:can", "shadow:can", "allegro:random_000"])
-    ap.add_argument("--out", default=os.path.join(HERE, "results", "ablation_init_roll.json"))
-    a = ap.parse_args()
-    run_grid(a.pairs, a.seeds, "roll", a.rolls, a.num, lambda roll: dict(init_roll=roll),
-             a.out)
-
+from _rows import ablation_main
 
 if __name__ == "__main__":
-    main()
+    ablation_main("roll", "init_roll", ["uniform", "width"], str)
