@@ -32,7 +32,7 @@ scored as it did. Pure JAX: no MuJoCo, no trimesh.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import jax
@@ -157,6 +157,12 @@ class GraspProblem:
     contact_model: str = field(default="point_friction", metadata=dict(static=True))
     cand_finger: tuple[int, ...] = field(default=(), metadata=dict(static=True))
     com: jax.Array | None = None  # (3,) object centre of mass, for the ``hold`` term
+
+    def jit_view(self) -> "GraspProblem":
+        """This problem with the object's file metadata stripped (`ObjectModel.jit_view`):
+        what to pass into ``jax.jit``, so that objects of one kind and array shapes (all
+        meshes at one SDF resolution) share one compilation per hand and batch."""
+        return replace(self, obj=self.obj.jit_view())
 
 
 def _runs(bodies: tuple[int, ...]) -> list[tuple[int, int, int]]:

@@ -763,7 +763,6 @@ def _run_block(problem, state: GraspBatch, opt_state, key, step0, n_active, phas
     return state, opt_state, key, energies
 
 
-@jax.jit
 def nearest_contacts(problem: GraspProblem, state: GraspBatch) -> GraspBatch:
     """Each contact reassigned to the candidate nearest the object surface (smallest
     |signed distance|) at the current pose, among those of its slot on the same finger
@@ -775,6 +774,11 @@ def nearest_contacts(problem: GraspProblem, state: GraspBatch) -> GraspBatch:
     and the exclusion keep the contacts where the search spread them: without them all
     K moved to the one candidate nearest the surface, and no grasp was in force closure.
     """
+    return _nearest_contacts(problem.jit_view(), state)
+
+
+@jax.jit
+def _nearest_contacts(problem: GraspProblem, state: GraspBatch) -> GraspBatch:
     T_bodies = forward_kinematics(problem.hand, state.q, state.T_world_root())
     cand_x = _points_world(T_bodies, problem.cand_body, problem.cand_points)  # (B, M, 3)
     d = jnp.abs(_geometry.object_sdf(problem.obj, cand_x))  # (B, M)
@@ -811,6 +815,7 @@ def optimize(
     opt = optax.scale_by_adam()
     curve = []
     done = 0
+    problem = problem.jit_view()
     for phase in _phases(config):
         traced = _traced_phase(phase)
         opt_state = opt.init({"t": state.t, "w": jnp.zeros_like(state.t), "q": state.q})
@@ -818,7 +823,7 @@ def optimize(
         while k < phase["steps"]:
             n = min(config.block, phase["steps"] - k)
             if phase.get("nearest"):
-                state = nearest_contacts(problem, state)
+                state = _nearest_contacts(problem, state)
             state, opt_state, key, energies = _run_block(
                 problem, state, opt_state, key, jnp.asarray(k), jnp.asarray(n), traced,
                 _block_settings(config, hold=phase["weights"].hold > 0),
@@ -931,7 +936,7 @@ def finalize(problem: GraspProblem, state: GraspBatch, config: SynthesisConfig) 
     """Exact checks, statuses, pre-grasp/grasp/squeeze qpos for a batch (NumPy out)."""
     from . import analysis
 
-    terms, x, n_in, pen = jax.device_get(_final_terms(problem, state, config.weights))
+    terms, x, n_in, pen = jax.device_get(_final_terms(problem.jit_view(), state, config.weights))
     x, n_in = np.asarray(x), np.asarray(n_in)
     model = problem.contact_model
     gamma = _TORSION if model == "soft_finger" else None

@@ -200,6 +200,29 @@ def test_jit_with_object_argument(prims, duck):
     hash(jax.tree_util.tree_structure(duck))  # static metadata is hashable
 
 
+def test_objects_of_one_kind_and_shape_share_compiled_queries(bottle, mug, rng):
+    """Two meshes differ in their metadata (hence pytree structure) but not in their
+    `jit_view`, so the jitted queries compile once for both, with unchanged values."""
+    from jaxgrasp.geometry import _query
+
+    tree = jax.tree_util.tree_structure
+    assert tree(bottle) != tree(mug)
+    assert tree(bottle.jit_view()) == tree(mug.jit_view())
+    view = mug.jit_view()
+    for a, b in zip(jax.tree_util.tree_leaves(view), jax.tree_util.tree_leaves(mug)):
+        assert a is b  # the same arrays, no copy
+    assert mug.name == "mug" and mug.mesh_path and view.mesh_path is None
+    p = jnp.asarray(rng.uniform(-0.06, 0.06, (5, 3)))
+    G.object_sdf_and_normal(bottle, p)
+    n = _query._sdf_and_normal._cache_size()
+    d, nrm = G.object_sdf_and_normal(mug, p)
+    assert _query._sdf_and_normal._cache_size() == n
+    d_direct, nrm_direct = _query._sdf_and_normal(mug, p)  # the un-stripped object
+    np.testing.assert_allclose(d, d_direct, atol=1e-15)
+    np.testing.assert_allclose(nrm, nrm_direct, atol=1e-15)
+    assert not np.allclose(d, G.object_sdf_and_normal(bottle, p)[0])
+
+
 def test_pose_moves_the_object(cache, rng):
     pose = [0.1, -0.02, 0.03, np.cos(0.4), 0.0, np.sin(0.4), 0.0]
     a = G.load_object("box", cache_dir=cache)

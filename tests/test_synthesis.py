@@ -377,6 +377,16 @@ def test_deterministic_and_no_recompile(sphere, run):
     assert not np.array_equal(res["grasp_qpos"][: CONFIG.num], run["grasp_qpos"])
     synthesize("allegro", sphere, other, progress=False)
     assert _run_block._cache_size() == blocks
+    # Another object of the same kind and array shapes (here a larger sphere; likewise
+    # any mesh at the same SDF resolution) is new data, not a new program: its name and
+    # source are stripped at the jit boundary (`GraspProblem.jit_view`). Before, each
+    # object compiled its own blocks (~40 s on 2 cores) and a process that synthesized
+    # for a dozen objects ran out of memory mappings inside LLVM.
+    finals = _final_terms._cache_size()
+    larger = geometry.load_object("sphere:0.04")
+    res = synthesize("allegro", larger, CONFIG, progress=False)
+    assert _run_block._cache_size() == blocks and _final_terms._cache_size() == finals
+    assert not np.array_equal(res["grasp_qpos"], run["grasp_qpos"])
 
 
 def test_cli_writes_a_grasp_file(tmp_path, capsys):

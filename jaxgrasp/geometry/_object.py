@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import functools
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import jax
 import jax.numpy as jnp
@@ -78,6 +78,19 @@ class ObjectModel:
     @property
     def is_primitive(self) -> bool:
         return self.kind != "mesh"
+
+    def jit_view(self) -> "ObjectModel":
+        """This object with only the static metadata that traced code reads (``kind``).
+
+        Static metadata is part of a pytree's structure, so two meshes that differ only
+        in name, file or hash would each compile their own copy of every jitted function
+        they enter (about a minute per object on 2 cores, and each compiled copy stays
+        mapped for the life of the process). The view's arrays are the same; pass it,
+        not the object, across ``jax.jit`` boundaries, and use the object itself for
+        anything that reads its files (`object_mesh`, physics).
+        """
+        return replace(self, name="", source="", scale=1.0, mesh_hash="", mesh_path=None,
+                       sdf_resolution=None)
 
 
 def default_cache_dir() -> str:

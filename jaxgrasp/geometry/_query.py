@@ -63,7 +63,7 @@ def object_sdf_and_normal(obj: ObjectModel, points):
         the tie rules at kinks; the Catmull-Rom gradient for meshes), a unit vector
         everywhere (``+z`` where the gradient vanishes). Differentiable in ``points``.
     """
-    return _sdf_and_normal(obj, _as_points(points))
+    return _sdf_and_normal(obj.jit_view(), _as_points(points))
 
 
 @jax.jit
@@ -101,8 +101,8 @@ def object_sdf(obj: ObjectModel, points, interpolation: str = "cubic"):
         raise ValueError(f"interpolation must be 'cubic' or 'linear', got {interpolation!r}")
     p = _as_points(points)
     if obj.kind != "mesh":
-        return _sdf_and_normal(obj, p)[0]
-    return _mesh_sdf(obj, p, interpolation == "linear")
+        return _sdf_and_normal(obj.jit_view(), p)[0]
+    return _mesh_sdf(obj.jit_view(), p, interpolation == "linear")
 
 
 @partial(jax.jit, static_argnums=2)
