@@ -34,9 +34,13 @@ def _add_synthesize(sub: Any) -> None:
     )
     p.add_argument("--hand", default=DEFAULT_HAND,
                    help="built-in hand name, 'menagerie:<robot>/<entry>', or an MJCF path")
-    p.add_argument("--object", default=DEFAULT_OBJECT,
+    p.add_argument("--object", nargs="+", default=[DEFAULT_OBJECT],
                    help="built-in object name, primitive ('sphere:0.035', 'box:0.03,0.04,0.05', "
-                        "'cylinder:0.03,0.06'), or a mesh file (OBJ/STL/PLY/GLB)")
+                        "'cylinder:0.03,0.06'), or a mesh file (OBJ/STL/PLY/GLB). Several "
+                        "objects, or a folder of meshes, run one after another in one "
+                        "process, which compiles once for all of them; --out is then a "
+                        "folder with one <object>.npz each, and --resume skips the objects "
+                        "whose file is already there")
     p.add_argument("--scale", type=float, default=1.0, help="object scale (e.g. 0.001 for mm meshes)")
     p.add_argument("--num", type=int, default=96, help="number of candidates to optimize")
     p.add_argument("--seed", type=int, default=0, help="random seed (a run repeats exactly on the same machine and versions; "
@@ -81,7 +85,9 @@ def _add_synthesize(sub: Any) -> None:
                    help="accept a mesh that is not watertight after repair. Implied with "
                         "--collision hull (the default), where the object is its convex "
                         "hull and the raw mesh's inside/outside does not matter")
-    p.add_argument("--out", default="grasps.npz", help="output .npz (JSON sidecar beside it)")
+    p.add_argument("--out", default=None,
+                   help="output .npz (JSON sidecar beside it); default grasps.npz, or the "
+                        "folder grasps/ for several objects")
     p.add_argument("--validate", choices=["auto", "mujoco", "mjx", "none"], default="auto",
                    help="physics validation backend (auto: MJX on an accelerator, MuJoCo C on CPU)")
     p.add_argument("--settle-exit", action="store_true",
@@ -97,7 +103,8 @@ def _add_synthesize(sub: Any) -> None:
     p.add_argument("--keep-all", action="store_true",
                    help="write every candidate with its labels, not only those that pass")
     p.add_argument("--picture", default=None,
-                   help="PNG of the best grasps (default: <out>.png; 'none' to skip)")
+                   help="PNG of the best grasps (default: <out>.png, beside each grasp "
+                        "file; 'none' to skip)")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run: finished chunks are kept in "
                         "<out>.partial.npz while it runs and are loaded instead of recomputed")
@@ -105,8 +112,7 @@ def _add_synthesize(sub: Any) -> None:
 
 
 def _cmd_synthesize(args: argparse.Namespace) -> int:
-    from . import geometry, io
-    from .synthesis import SynthesisConfig, synthesize
+    from .synthesis import SynthesisConfig
 
     overrides = {
         k: v for k, v in dict(num=args.num, seed=args.seed, steps=args.steps,
@@ -135,9 +141,112 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         msg = msg.replace("None (one contact per finger)", "omitted (one contact per finger)")
         print(f"jaxgrasp synthesize: error: {msg}", file=sys.stderr)
         return 2
+    specs, several = _object_specs(args.object)
+    if not several:
+        args.out = args.out or "grasps.npz"
+        _synthesize_one(args, config, specs[0], args.out, args.picture)
+        return 0
+    return _synthesize_many(args, config, specs)
+
+
+def _object_specs(given: list[str]) -> tuple[list[str], bool]:
+    """The ``--object`` values with folders expanded to their mesh files (sorted); and
+    whether this is a run over several objects (more than one, or a folder)."""
+    from .geometry import _mesh
+
+    specs, folder = [], False
+    for spec in given:
+        if os.path.isdir(spec):
+            folder = True
+            found = sorted(os.path.join(spec, f) for f in os.listdir(spec)
+                           if os.path.splitext(f)[1].lower() in _mesh.MESH_EXTENSIONS
+                           and os.path.isfile(os.path.join(spec, f)))
+            if not found:
+                raise ValueError(
+                    f"--object {spec}: the folder holds no mesh files "
+                    f"({', '.join(sorted(_mesh.MESH_EXTENSIONS))})")
+            specs += found
+        else:
+            specs.append(spec)
+    return specs, folder or len(specs) > 1
+
+
+def _object_stem(spec: str) -> str:
+    """File name (without extension) of an object's grasps in a many-object run."""
+    from .geometry import _mesh
+
+    if os.path.isfile(spec) or os.path.splitext(spec)[1].lower() in _mesh.MESH_EXTENSIONS:
+        return os.path.splitext(os.path.basename(spec))[0]
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in spec)
+
+
+def _synthesize_many(args: argparse.Namespace, config, specs: list[str]) -> int:
+    """Every object in turn, into ``<out>/<stem>.npz``. Objects of one kind reuse the
+    compiled programs (`jaxgrasp.geometry.ObjectModel.jit_view`), so only the first pays
+    for compiling. An object that cannot be used is reported and skipped; the exit
+    status is then 1."""
+    if args.picture not in (None, "none"):
+        raise ValueError("--picture takes only 'none' with several objects (each object's "
+                         "picture goes beside its grasp file)")
+    out_dir = args.out or "grasps"
+    if os.path.isfile(out_dir):
+        raise ValueError(f"--out {out_dir}: with several objects --out is a folder, and "
+                         "this is a file")
+    stems: dict[str, str] = {}
+    for spec in specs:
+        stem = _object_stem(spec)
+        if stem in stems:
+            raise ValueError(f"objects {stems[stem]!r} and {spec!r} would both write "
+                             f"{os.path.join(out_dir, stem)}.npz: rename one of them")
+        stems[stem] = spec
+    os.makedirs(out_dir, exist_ok=True)
+    rows, failed = [], []
+    t_all = time.time()
+    for i, (stem, spec) in enumerate(stems.items()):
+        out = os.path.join(out_dir, stem + ".npz")
+        print(f"[{i + 1}/{len(stems)}] {spec} -> {out}", file=sys.stderr, flush=True)
+        if args.resume and os.path.exists(out):
+            print("  already written: skipped (--resume)", file=sys.stderr)
+            rows.append((stem, None))
+            continue
+        args.out = out  # what an interrupt's hint names
+        try:
+            rows.append((stem, _synthesize_one(args, config, spec, out, args.picture)))
+        except (ValueError, FileNotFoundError) as e:
+            print(f"jaxgrasp synthesize: error: {spec}: {e}; skipped", file=sys.stderr)
+            failed.append(spec)
+            rows.append((stem, "error"))
+    w = max(len("object"), *(len(r[0]) for r in rows)) + 2
+    lines = ["", f"{'object':<{w}}{'candidates':>11}{'status ok':>10}{'hold':>6}"
+                 f"{'written':>8}{'seconds':>9}", "-" * (w + 44)]
+    for stem, r in rows:
+        if not isinstance(r, dict):
+            lines.append(f"{stem:<{w}}{'(skipped: already written)' if r is None else '(error)':>44}")
+            continue
+        hold = "-" if r["hold"] is None else str(r["hold"])
+        lines.append(f"{stem:<{w}}{r['candidates']:>11}{r['status_ok']:>10}{hold:>6}"
+                     f"{r['written']:>8}{r['seconds']:>9.1f}")
+    lines.append("-" * (w + 44))
+    lines.append(f"{len(rows) - len(failed)} of {len(rows)} objects done in "
+                 f"{time.time() - t_all:.0f} s; grasp files in {out_dir}/")
+    print("\n".join(lines))
+    if failed:
+        print(f"jaxgrasp synthesize: {len(failed)} object(s) failed: {', '.join(failed)}",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def _synthesize_one(args: argparse.Namespace, config, spec: str, out: str,
+                    picture: str | None) -> dict[str, Any]:
+    """Synthesize, squeeze, validate and write the grasps of one object; prints its
+    table and returns its counts."""
+    from . import io
+    from .synthesis import synthesize
+
     t0 = time.time()
-    obj = _load_object(args)
-    partial = args.out + ".partial.npz"
+    obj = _load_object(args, spec)
+    partial = out + ".partial.npz"
     if os.path.exists(partial) and not args.resume:
         print(f"note: starting over; {partial} holds an interrupted run "
               "(--resume continues it)", file=sys.stderr)
@@ -151,11 +260,11 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
     hand = res["problem"].hand
     grasps = io.GraspSet(
         hand=args.hand, joint_names=hand.joint_names,
-        obj_path=_object_path_for_file(args.object),
+        obj_path=_object_path_for_file(spec),
         obj_scale=args.scale, obj_pose=[0, 0, 0, 1, 0, 0, 0],
         pregrasp_qpos=res["pregrasp_qpos"], grasp_qpos=res["grasp_qpos"],
         squeeze_qpos=res["squeeze_qpos"], extras=extras,
-        meta={"command": "synthesize", "hand": args.hand, "object": args.object,
+        meta={"command": "synthesize", "hand": args.hand, "object": spec,
               "settings": res["info"]["config"], "versions": _versions(),
               "synthesis_seconds": t_synth,
               "resumed_chunks": res["info"]["resumed_chunks"]},
@@ -185,7 +294,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         from . import validate
 
         t1 = time.time()
-        vpartial = args.out + ".valid.partial.npz"
+        vpartial = out + ".valid.partial.npz"
         if os.path.exists(vpartial) and not args.resume:
             os.unlink(vpartial)
         grasps = validate.validate_grasps(
@@ -200,14 +309,14 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
     elif not args.keep_all:
         grasps = grasps.select(status == 0)
     rows.append(("written", len(grasps)))
-    io.save_grasps(args.out, grasps)
-    for f in (partial, args.out + ".valid.partial.npz"):
+    io.save_grasps(out, grasps)
+    for f in (partial, out + ".valid.partial.npz"):
         if os.path.exists(f):
             os.unlink(f)
     print(_table(rows, [("synthesis", t_synth), ("servo squeeze", t_servo),
                         ("validation", t_val)]))
-    print(f"wrote {args.out} ({len(grasps)} grasps) and {args.out}.json")
-    picture = args.picture or (os.path.splitext(args.out)[0] + ".png")
+    print(f"wrote {out} ({len(grasps)} grasps) and {out}.json")
+    picture = picture or (os.path.splitext(out)[0] + ".png")
     if picture != "none" and len(grasps):
         try:
             from . import viz
@@ -216,7 +325,9 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
             print(f"wrote {picture}")
         except Exception as e:  # rendering is a convenience: never lose the grasps for it
             print(f"could not render {picture}: {e}", file=sys.stderr)
-    return 0
+    return {"candidates": n, "status_ok": int((status == 0).sum()),
+            "hold": int(ok.sum()) if backend is not None else None,
+            "written": len(grasps), "seconds": time.time() - t0}
 
 
 def _object_path_for_file(spec: str) -> str:
@@ -225,20 +336,20 @@ def _object_path_for_file(spec: str) -> str:
     return os.path.abspath(spec) if os.path.isfile(spec) else spec
 
 
-def _load_object(args: argparse.Namespace):
+def _load_object(args: argparse.Namespace, spec: str):
     """The synthesis object. An open (non-watertight) mesh is accepted with
     ``--allow-open``, or with ``--collision hull``, where only its convex hull is used."""
     from . import geometry
 
     try:
-        return geometry.load_object(args.object, scale=args.scale, allow_open=args.allow_open)
+        return geometry.load_object(spec, scale=args.scale, allow_open=args.allow_open)
     except geometry.ObjectError as e:
         if "not watertight" not in str(e) or args.collision != "hull":
             raise
-    print(f"note: {args.object!r} is not watertight; using it anyway, since with "
+    print(f"note: {spec!r} is not watertight; using it anyway, since with "
           "--collision hull the grasps are optimized and validated against its convex hull",
           file=sys.stderr)
-    return geometry.load_object(args.object, scale=args.scale, allow_open=True)
+    return geometry.load_object(spec, scale=args.scale, allow_open=True)
 
 
 def _choose_backend(choice: str) -> str | None:

@@ -411,6 +411,61 @@ def test_cli_writes_a_grasp_file(tmp_path, capsys):
     assert gs.meta["resumed_chunks"] == []
 
 
+def test_cli_synthesizes_several_objects_in_one_process(tmp_path, capsys):
+    """``--object A B C``: one file per object in the --out folder, one compilation for
+    all of them (three spheres: before `GraspProblem.jit_view` each compiled its own
+    blocks), an unusable object reported and skipped (exit 1) without losing the
+    others, and ``--resume`` skipping the objects already written."""
+    from jaxgrasp.synthesis import _run_block
+
+    out = tmp_path / "many"
+    argv = ["synthesize", "--hand", "allegro", "--num", "6", "--steps", "20",
+            "--polish-steps", "10", "--seed", "3", "--batch-size", "6", "--out", str(out),
+            "--validate", "none", "--keep-all", "--picture", "none", "--quiet"]
+    blocks = _run_block._cache_size()
+    rc = cli_main([*argv, "--object", "sphere:0.035", "sphere:0.04", str(tmp_path / "no.obj"),
+                   "sphere:0.045"])
+    assert rc == 1
+    assert _run_block._cache_size() <= blocks + 1  # one program for the three spheres
+    captured = capsys.readouterr()
+    assert "no.obj" in captured.err and "skipped" in captured.err
+    assert "Traceback" not in captured.err
+    assert "3 of 4 objects done" in captured.out
+    files = sorted(os.listdir(out))
+    assert files == sorted(f"sphere_0.0{r}.npz{j}" for r in ("35", "4", "45")
+                           for j in ("", ".json")), files
+    first = io.load_grasps(str(out / "sphere_0.035.npz"))
+    again = io.load_grasps(str(out / "sphere_0.045.npz"))
+    assert len(first) == len(again) == 6
+    assert not np.array_equal(first.grasp_qpos, again.grasp_qpos)
+    mtime = os.path.getmtime(out / "sphere_0.035.npz")
+    rc = cli_main([*argv, "--resume", "--object", "sphere:0.035", "sphere:0.045"])
+    assert rc == 0 and os.path.getmtime(out / "sphere_0.035.npz") == mtime
+    assert capsys.readouterr().err.count("already written") == 2
+
+
+def test_cli_object_lists_and_folders(tmp_path, capsys):
+    from jaxgrasp.cli import _object_specs
+
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    for name in ("b.obj", "a.STL", "notes.txt"):
+        (folder / name).write_text("")
+    assert _object_specs(["sphere:0.03"]) == (["sphere:0.03"], False)
+    assert _object_specs([str(folder)]) == (
+        [str(folder / "a.STL"), str(folder / "b.obj")], True)
+    (tmp_path / "empty").mkdir()
+    base = ["synthesize", "--num", "2", "--steps", "2", "--validate", "none", "--quiet"]
+    for extra, message in [
+        (["--object", str(tmp_path / "empty")], "holds no mesh files"),
+        (["--object", str(folder / "b.obj"), str(tmp_path / "b.obj")], "would both write"),
+        (["--object", "sphere:0.03", "box", "--picture", "p.png"], "--picture takes only"),
+    ]:
+        assert cli_main([*base, *extra, "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, err
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
@@ -474,14 +529,14 @@ def test_cli_accepts_an_open_mesh_where_only_its_hull_is_used(tmp_path, capsys):
     path = str(tmp_path / "open_cup.obj")
     trimesh.Trimesh(cup.vertices, cup.faces[~top], process=False).export(path)
     args = lambda **kw: argparse.Namespace(  # noqa: E731
-        **{"object": path, "scale": 1.0, "allow_open": False, "collision": "hull", **kw})
+        **{"scale": 1.0, "allow_open": False, "collision": "hull", **kw})
     with pytest.raises(geometry.ObjectError, match="--allow-open"):
-        _load_object(args(collision="mesh"))
+        _load_object(args(collision="mesh"), path)
     assert capsys.readouterr().err == ""
-    obj = _load_object(args())
+    obj = _load_object(args(), path)
     assert "not watertight" in capsys.readouterr().err
     assert obj.kind == "mesh"
-    assert _load_object(args(collision="mesh", allow_open=True)).kind == "mesh"
+    assert _load_object(args(collision="mesh", allow_open=True), path).kind == "mesh"
     assert capsys.readouterr().err == ""
     assert build_scene("parallel_jaw", path).model.nbody > 2
 
