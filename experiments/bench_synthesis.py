@@ -21,7 +21,11 @@ Two measurements, printed as a table and written to experiments/results/bench_sy
     status ok. Reported: grasps per minute with status ok (exact force closure,
     penetration < 1 mm, contact distance < 2 mm), wall time with and without the one-time
     costs (problem build + the first block's compile), and physics-validated grasps per
-    minute (synthesis + validation time). Diversity over the status-ok grasps:
+    minute (synthesis + validation time). Each hand first runs one untimed warm-up row
+    (its first object, no validation) that compiles everything; every object of a kind
+    shares those programs (`jaxgrasp.geometry.ObjectModel.jit_view`), so the timed rows
+    are steady state (``--no-warmup`` times the first row cold). Diversity over the
+    status-ok grasps:
 
     * joint-angle entropy as in DexGraspNet: per joint, the entropy (bits) of a histogram
       of the joint angle with ``--entropy-bins`` bins over the joint's range, mean over
@@ -381,7 +385,8 @@ def table(thr: list[dict], e2e: list[dict]) -> str:
             "with the planned squeeze (J^T f / kp) instead of the servo-aware one, same run.",
             "hand/hull (--hand-mesh): mesh links optimized as a polytope around their convex "
             "hull instead of their bounding box/capsule/sphere (the default).",
-            "* steady state: without the one-time costs (problem build + first-block compile);",
+            "* steady state: without the one-time costs (problem build + first-block compile;",
+            "  with the default warm-up run per hand nothing compiles in the timed rows);",
             "  valid/min includes the validation time. H: mean joint-angle entropy over the ok",
             f"  grasps ({e2e[0]['joint_entropy_max_bits']:.2f} bits max); PCA1: explained-variance "
             "ratio of PC1 of [t, axis-angle, q] (lower = more diverse).",
@@ -478,6 +483,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="how mesh links are optimized (SynthesisConfig.hand_mesh); several: "
                         "A/B in the same run, interleaved per hand and object")
     p.add_argument("--skip-end-to-end", action="store_true")
+    p.add_argument("--no-warmup", dest="warmup", action="store_false",
+                   help="time the first row of each hand cold (compiling) instead of "
+                        "after an untimed warm-up run")
     p.add_argument("--out", default=os.path.join(HERE, "results", "bench_synthesis.json"))
     args = p.parse_args(argv)
 
@@ -499,12 +507,27 @@ def main(argv: list[str] | None = None) -> int:
         for mesh in args.hand_mesh:
             thr += bench_energy_grad(args.throughput_hand, _object_path(args.throughput_object),
                                      args.batches, args.repeats, mesh)
+    meta["warmup"] = []
     if not args.skip_end_to_end:
         for hand in args.hands:
+            warm = set()
             for name in objects:
                 for seed, mesh, pfc, sfc, mu in [(e, m, f, g, u) for e in args.seeds
                                                  for m in args.hand_mesh for f in args.polish_fc
                                                  for g in args.search_fc for u in args.mu]:
+                    if args.warmup and (mesh, pfc, sfc, mu) not in warm:
+                        # Compile everything once (all objects of a kind share the compiled
+                        # programs): the timed rows are then steady state, where the old
+                        # estimate (first block minus a median block) missed the polish
+                        # phase's and the finalization's compiles.
+                        warm.add((mesh, pfc, sfc, mu))
+                        print(f"(b) warm-up: {hand} x {name} (compiles; not a row)", flush=True)
+                        w = bench_end_to_end(hand, _object_path(name), args.num, args.steps,
+                                             args.batch_size, args.entropy_bins, False,
+                                             args.workers, args.squeeze, mesh,
+                                             args.polish_steps, pfc, sfc, seed, mu)
+                        meta["warmup"].append({"hand": hand, "object": name,
+                                               "wall_s": w["wall_s"], "build_s": w["build_s"]})
                     print(f"(b) {hand} ({mesh} mesh links, fc search {sfc} / polish {pfc}, mu {mu}, "
                           f"seed {seed}) x {name}: {args.num} candidates x {args.steps} steps",
                           flush=True)
