@@ -228,7 +228,16 @@ def _synthesize_many(args: argparse.Namespace, config, specs: list[str]) -> int:
                      f"{r['written']:>8}{r['seconds']:>9.1f}")
     lines.append("-" * (w + 44))
     lines.append(f"{len(rows) - len(failed)} of {len(rows)} objects done in "
-                 f"{time.time() - t_all:.0f} s; grasp files in {out_dir}/")
+                 f"{time.time() - t_all:.0f} s; grasp files in {out_dir}/, this table in "
+                 f"{os.path.join(out_dir, 'summary.json')}")
+    from .io import atomic_write_bytes
+
+    summary = {"hand": args.hand, "seconds": time.time() - t_all, "objects": [
+        {"object": stems[stem], "file": stem + ".npz",
+         **(r if isinstance(r, dict) else {"skipped": "error" if r else "already written"})}
+        for stem, r in rows]}
+    atomic_write_bytes(os.path.join(out_dir, "summary.json"),
+                       json.dumps(summary, indent=1).encode())
     print("\n".join(lines))
     if failed:
         print(f"jaxgrasp synthesize: {len(failed)} object(s) failed: {', '.join(failed)}",

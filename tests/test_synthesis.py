@@ -1,6 +1,7 @@
 """Synthesis: energy terms, gradients, batching, determinism, outputs, CLI, bad input."""
 
 import dataclasses
+import json
 import os
 import re
 
@@ -432,8 +433,13 @@ def test_cli_synthesizes_several_objects_in_one_process(tmp_path, capsys):
     assert "Traceback" not in captured.err
     assert "3 of 4 objects done" in captured.out
     files = sorted(os.listdir(out))
-    assert files == sorted(f"sphere_0.0{r}.npz{j}" for r in ("35", "4", "45")
-                           for j in ("", ".json")), files
+    assert files == sorted([f"sphere_0.0{r}.npz{j}" for r in ("35", "4", "45")
+                            for j in ("", ".json")] + ["summary.json"]), files
+    with open(out / "summary.json") as f:
+        summary = json.load(f)
+    assert [o.get("skipped") for o in summary["objects"]] == [None, None, "error", None]
+    assert summary["objects"][1]["object"] == "sphere:0.04"
+    assert summary["objects"][1]["written"] == summary["objects"][1]["candidates"] == 6
     first = io.load_grasps(str(out / "sphere_0.035.npz"))
     again = io.load_grasps(str(out / "sphere_0.045.npz"))
     assert len(first) == len(again) == 6
