@@ -199,6 +199,9 @@ def _synthesize_many(args: argparse.Namespace, config, specs: list[str]) -> int:
             raise ValueError(f"objects {stems[stem]!r} and {spec!r} would both write "
                              f"{os.path.join(out_dir, stem)}.npz: rename one of them")
         stems[stem] = spec
+    from .hand import load_hand
+
+    load_hand(args.hand)  # a bad hand is one error up front, not one per object
     os.makedirs(out_dir, exist_ok=True)
     rows, failed = [], []
     t_all = time.time()

@@ -466,6 +466,7 @@ def test_cli_object_lists_and_folders(tmp_path, capsys):
         (["--object", str(tmp_path / "empty")], "holds no mesh files"),
         (["--object", str(folder / "b.obj"), str(tmp_path / "b.obj")], "would both write"),
         (["--object", "sphere:0.03", "box", "--picture", "p.png"], "--picture takes only"),
+        (["--object", "sphere:0.03", "box", "--hand", "no_such_hand"], "unknown hand"),
     ]:
         assert cli_main([*base, *extra, "--out", str(tmp_path / "o")]) == 2
         err = capsys.readouterr().err
