@@ -411,9 +411,13 @@ def _table(rows: list[tuple[str, Any]], timing: list[tuple[str, float]]) -> str:
 def _add_validate(sub: Any) -> None:
     p = sub.add_parser("validate", help="close and shake grasps from a file in physics",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("file", help="grasp .npz file")
+    p.add_argument("file", nargs="+",
+                   help="grasp .npz file(s), or folders of them (e.g. the --out folder of a "
+                        "many-object synthesize), validated one after another")
     p.add_argument("--backend", choices=["mujoco", "mjx"], default="mujoco")
-    p.add_argument("--out", default=None, help="output file (default: overwrite FILE with labels)")
+    p.add_argument("--out", default=None,
+                   help="output file (default: overwrite FILE with labels); with several "
+                        "files a folder, each written under its own name")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted validation from <out>.partial.npz "
                         "(labels are kept there every 64 grasps while it runs)")
@@ -425,17 +429,71 @@ def _add_validate(sub: Any) -> None:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
+    if args.settle_exit and args.backend != "mujoco":
+        print("error: --settle-exit needs --backend mujoco", file=sys.stderr)
+        return 2
+    files, several = [], False
+    for f in args.file:
+        if os.path.isdir(f):
+            several = True
+            found = sorted(os.path.join(f, n) for n in os.listdir(f)
+                           if n.endswith(".npz") and not n.endswith(".partial.npz"))
+            if not found:
+                raise ValueError(f"{f}: the folder holds no grasp files (.npz)")
+            files += found
+        else:
+            files.append(f)
+    if not several and len(files) == 1:
+        return _validate_one(args, files[0], args.out or files[0])
+    if args.out and os.path.isfile(args.out):
+        raise ValueError(f"--out {args.out}: with several files --out is a folder, and this "
+                         "is a file")
+    names = [os.path.basename(f) for f in files]
+    if args.out and len(set(names)) < len(names):
+        raise ValueError("two of the files have the same name and would both be written to "
+                         f"--out {args.out}: validate them in place or separately")
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+    failed, t0 = [], time.time()
+    for i, f in enumerate(files):
+        out = os.path.join(args.out, os.path.basename(f)) if args.out else f
+        print(f"[{i + 1}/{len(files)}] {f} -> {out}", file=sys.stderr, flush=True)
+        args.out_current = out
+        if args.resume and _has_labels(out):
+            print("  already validated: skipped (--resume)", file=sys.stderr)
+            continue
+        try:
+            _validate_one(args, f, out)
+        except (ValueError, FileNotFoundError, KeyError) as e:
+            print(f"jaxgrasp validate: error: {f}: {e}; skipped", file=sys.stderr)
+            failed.append(f)
+    print(f"{len(files) - len(failed)} of {len(files)} files validated in "
+          f"{time.time() - t0:.0f} s")
+    if failed:
+        print(f"jaxgrasp validate: {len(failed)} file(s) failed: {', '.join(failed)}",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def _has_labels(path: str) -> bool:
+    from . import io
+
+    try:
+        return os.path.exists(path) and "valid/success" in io.load_grasps(path).extras
+    except (ValueError, OSError):
+        return False
+
+
+def _validate_one(args: argparse.Namespace, file: str, out: str) -> int:
+    """Validate one grasp file into ``out``; prints its table."""
     from . import io, validate
 
-    grasps = io.load_grasps(args.file)
+    grasps = io.load_grasps(file)
     t0 = time.time()
     # Validate with the collision shape the grasps were synthesized against.
     settings = (grasps.meta or {}).get("settings") or {}
     method = settings.get("object_collision") or "hull"
-    if args.settle_exit and args.backend != "mujoco":
-        print("error: --settle-exit needs --backend mujoco", file=sys.stderr)
-        return 2
-    out = args.out or args.file
     partial = out + ".partial.npz"
     if os.path.exists(partial) and not args.resume:
         print(f"note: starting over; {partial} holds an interrupted validation "
@@ -531,7 +589,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"jaxgrasp {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        out = getattr(args, "out", None) or getattr(args, "file", None)
+        out = getattr(args, "out_current", None) or getattr(args, "out", None) or (
+            getattr(args, "file", None) or [None])[0]
         kept = [f for f in (f"{out}.partial.npz", f"{out}.valid.partial.npz")
                 if out and os.path.exists(f)]
         hint = (f"; finished work is kept in {', '.join(kept)}: rerun the same command "

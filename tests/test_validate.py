@@ -460,3 +460,38 @@ def test_scene_options_are_the_protocols_whatever_the_hand_sets(capfd):
     assert (m.opt.iterations, m.opt.ls_iterations) == (100, 50)
     assert (m.opt.timestep, m.opt.impratio) == (0.004, 10.0)
     assert "conflict" not in "".join(capfd.readouterr())
+
+
+def test_cli_validates_files_and_folders(tmp_path, capsys):
+    """``jaxgrasp validate`` labels a file in place; several files or a folder go one
+    after another (into an --out folder under their own names), a broken file among
+    them is reported and skipped (exit 1), and ``--resume`` skips files already
+    labelled."""
+    from jaxgrasp.cli import main as cli_main
+
+    src = tmp_path / "src"
+    src.mkdir()
+    # The caged box holds; the same grasp with the jaws wide open does not.
+    save_grasps(str(src / "caged.npz"), jaw_grasps(0.035, 0.02, 0.01))
+    save_grasps(str(src / "open.npz"), jaw_grasps(0.035, 0.035, 0.035))
+    assert cli_main(["validate", str(src / "caged.npz"), "--quiet"]) == 0
+    assert load_grasps(str(src / "caged.npz")).extras["valid/success"].tolist() == [True]
+    assert "success rate 100.0%" in capsys.readouterr().out
+
+    out = tmp_path / "labelled"
+    (src / "broken.npz").write_bytes(b"not a grasp file")
+    rc = cli_main(["validate", str(src), "--out", str(out), "--quiet"])
+    captured = capsys.readouterr()
+    assert rc == 1 and "broken.npz" in captured.err and "Traceback" not in captured.err
+    assert "2 of 3 files validated" in captured.out
+    assert sorted(os.listdir(out)) == ["caged.npz", "caged.npz.json", "open.npz",
+                                       "open.npz.json"]
+    assert load_grasps(str(out / "open.npz")).extras["valid/success"].tolist() == [False]
+    os.unlink(src / "broken.npz")
+    mtime = os.path.getmtime(out / "open.npz")
+    assert cli_main(["validate", str(src), "--out", str(out), "--resume", "--quiet"]) == 0
+    assert capsys.readouterr().err.count("already validated") == 2
+    assert os.path.getmtime(out / "open.npz") == mtime
+    assert cli_main(["validate", str(src / "caged.npz"), str(src / "open.npz"), "--out",
+                     str(out / "caged.npz"), "--quiet"]) == 2
+    assert "--out is a folder" in capsys.readouterr().err
