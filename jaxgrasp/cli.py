@@ -205,9 +205,15 @@ def _synthesize_many(args: argparse.Namespace, config, specs: list[str]) -> int:
     os.makedirs(out_dir, exist_ok=True)
     rows, failed = [], []
     t_all = time.time()
+    spent: list[float] = []  # seconds of each object synthesized so far
     for i, (stem, spec) in enumerate(stems.items()):
         out = os.path.join(out_dir, stem + ".npz")
-        print(f"[{i + 1}/{len(stems)}] {spec} -> {out}", file=sys.stderr, flush=True)
+        eta = ""
+        if len(spent) >= 2:  # the first object also compiled: estimate from the others
+            left = len(stems) - i
+            eta = (f" ({time.time() - t_all:.0f} s so far, about "
+                   f"{left * sum(spent[1:]) / len(spent[1:]) / 60:.0f} min left)")
+        print(f"[{i + 1}/{len(stems)}] {spec} -> {out}{eta}", file=sys.stderr, flush=True)
         if args.resume and os.path.exists(out):
             print("  already written: skipped (--resume)", file=sys.stderr)
             rows.append((stem, None))
@@ -215,6 +221,7 @@ def _synthesize_many(args: argparse.Namespace, config, specs: list[str]) -> int:
         args.out = out  # what an interrupt's hint names
         try:
             rows.append((stem, _synthesize_one(args, config, spec, out, args.picture)))
+            spent.append(rows[-1][1]["seconds"])
         except (ValueError, FileNotFoundError) as e:
             print(f"jaxgrasp synthesize: error: {spec}: {e}; skipped", file=sys.stderr)
             failed.append(spec)

@@ -432,6 +432,7 @@ def test_cli_synthesizes_several_objects_in_one_process(tmp_path, capsys):
     assert "no.obj" in captured.err and "skipped" in captured.err
     assert "Traceback" not in captured.err
     assert "3 of 4 objects done" in captured.out
+    assert "min left" in captured.err  # the fourth object's line has an estimate
     files = sorted(os.listdir(out))
     assert files == sorted([f"sphere_0.0{r}.npz{j}" for r in ("35", "4", "45")
                             for j in ("", ".json")] + ["summary.json"]), files
