@@ -30,7 +30,9 @@ Choices (documented defaults; nothing is tuned per hand or per object):
   that decays geometrically to ``temperature_final`` (simulated annealing, as
   DexGraspNet).
 * Pre-grasp: fingers opened so that every contact moves ``pregrasp_distance`` back along
-  the object normal (least-squares joint step through the contact Jacobian). Squeeze:
+  the object normal (least-squares joint step through the contact Jacobian); where that
+  leaves the hand more than ``max_penetration`` in the object, the wrist backs out along
+  the penetration's steepest descent, or the fingers open less (`_pregrasp_retreat`). Squeeze:
   the joint offset at which the hand's position servos apply the most robust internal
   force (`jaxgrasp.analysis.internal_force`: zero net wrench on the object) with a mean
   normal force of ``squeeze_force`` newtons, ``dq = K_p^-1 J^T f`` (per-joint gains from
@@ -851,6 +853,28 @@ _TORSION = 0.02
 STATUS = ("ok", "not_force_closure", "penetration", "contact_far", "nonfinite")
 
 
+def _hand_object_penetration(problem, T_bodies, squared: bool = False):
+    """(B,) deepest hand-object penetration (m, >= 0) at body poses ``T_bodies``: the
+    hand's surface and core samples in the object's SDF, and all of the object's stored
+    surface samples (2048 by default, not only the optimizer's subset: the optimizer can
+    hide links between the points it sees) in the hand's primitives. ``squared``: also
+    the sum of squared depths over all samples (B,) (smooth, for its gradient)."""
+    B = T_bodies.shape[0]
+    hb = jnp.take(T_bodies, jnp.asarray(problem.hand_point_body, jnp.int32), axis=1)
+    hx = jnp.einsum("bmij,mj->bmi", hb[..., :3, :3], problem.hand_points) + hb[..., :3, 3]
+    d_h = jax.nn.relu(-_geometry.object_sdf(problem.obj, hx))
+    cx = _points_world(T_bodies, problem.core_body, problem.core_points)
+    d_c = jax.nn.relu(problem.core_radius[None] - _geometry.object_sdf(problem.obj, cx))
+    dense = problem.obj.surface_points
+    d_o = jax.nn.relu(-_collision.hand_sdf(problem.geom, T_bodies,
+                                           jnp.broadcast_to(dense, (B, *dense.shape))))
+    deepest = jnp.maximum(jnp.maximum(jnp.max(d_h, axis=-1), jnp.max(d_c, axis=-1, initial=0.0)),
+                          jnp.max(d_o, axis=-1))
+    if not squared:
+        return deepest
+    return deepest, sum(jnp.sum(d * d, axis=-1) for d in (d_h, d_c, d_o))
+
+
 @partial(jax.jit, static_argnames=("weights",))
 def _final_terms(problem, state: GraspBatch, weights: EnergyWeights):
     T = state.T_world_root()
@@ -863,24 +887,24 @@ def _final_terms(problem, state: GraspBatch, weights: EnergyWeights):
     local = problem.cand_points[idx]  # (B, K, 3)
     x = jnp.einsum("bkij,bkj->bki", Tb[..., :3, :3], local) + Tb[..., :3, 3]
     _, n_out = _geometry.object_sdf_and_normal(problem.obj, x)
-    hx = jnp.einsum(
-        "bmij,mj->bmi",
-        jnp.take(T_bodies, jnp.asarray(problem.hand_point_body, jnp.int32), axis=1)[..., :3, :3],
-        problem.hand_points,
-    ) + jnp.take(T_bodies, jnp.asarray(problem.hand_point_body, jnp.int32), axis=1)[..., :3, 3]
-    pen_h = jnp.max(jax.nn.relu(-_geometry.object_sdf(problem.obj, hx)), axis=-1)
-    cx = _points_world(T_bodies, problem.core_body, problem.core_points)
-    pen_c = jnp.max(jax.nn.relu(problem.core_radius[None] - _geometry.object_sdf(problem.obj, cx)),
-                    axis=-1, initial=0.0)
-    # The reported penetration uses all of the object's stored surface samples (2048 by
-    # default), not only the optimizer's subset: the optimizer can hide links between
-    # the points it sees.
-    dense = problem.obj.surface_points
-    d_o = _collision.hand_sdf(problem.geom, T_bodies,
-                              jnp.broadcast_to(dense, (idx.shape[0], *dense.shape)))
-    pen_o = jnp.max(jax.nn.relu(-d_o), axis=-1)
-    pen_h = jnp.maximum(pen_h, pen_c)
-    return terms, x, -n_out, jnp.maximum(pen_h, pen_o)
+    return terms, x, -n_out, _hand_object_penetration(problem, T_bodies)
+
+
+@jax.jit
+def _penetration_and_push(problem, T_world_root, q):
+    """At wrist poses (B, 4, 4) and joints (B, n): `_hand_object_penetration` (B,) and the
+    unit world direction (B, 3) in which translating the whole hand reduces the summed
+    squared penetration fastest (zero where nothing penetrates)."""
+    def energy(dt):
+        T = T_world_root.at[:, :3, 3].add(dt)
+        deepest, sq = _hand_object_penetration(
+            problem, forward_kinematics(problem.hand, q, T), squared=True)
+        return jnp.sum(sq), deepest
+
+    g, deepest = jax.grad(energy, has_aux=True)(jnp.zeros_like(T_world_root[:, :3, 3]))
+    n = jnp.linalg.norm(g, axis=-1, keepdims=True)
+    push = jnp.where(n > 0, -g / jnp.where(n > 0, n, 1.0), 0.0)
+    return deepest, push
 
 
 def _squeeze_forces(problem, x, n_in, config) -> np.ndarray:
@@ -936,6 +960,72 @@ def _pregrasp_and_squeeze(problem, state, x, n_in, config):
     return q_pre, q_sq
 
 
+# Pre-grasp repair (`_pregrasp_retreat`): wrist moves tried (m) and, if none clears the
+# object, the fraction of the finger opening kept.
+_RETREATS = (0.0025, 0.005, 0.01, 0.02, 0.04)
+_OPENINGS = (1.0, 0.5, 0.25, 0.0)
+
+
+def _pregrasp_retreat(problem, T, q, q_pre, config):
+    """Move the pre-grasp out of the object where opening the fingers left it inside.
+
+    Opening the fingers along the contact normals can swing other links (a proximal
+    phalanx, the thumb's base) into the object, and the palm may touch it already at
+    the grasp. A pre-grasp that starts inside the object kicks the free object away as
+    physics resolves the overlap: measured on Menagerie Shadow, 128 grasps each, 3 (mustard
+    bottle) and 8 (soup can) pre-grasps penetrated MuJoCo's hull by 0.5-12 mm, and 1 of
+    those 11 held. Where the pre-grasp penetrates by more than ``config.max_penetration``,
+    the wrist is translated along the direction that reduces the summed squared
+    penetration fastest (`_penetration_and_push`), by the smallest of `_RETREATS` that
+    clears it; where none does at the full opening, the opening is scaled down by
+    `_OPENINGS` (a finger wrapped round the object opens into it). The least
+    penetrating pre-grasp tried is kept where nothing clears.
+
+    Args:
+        T: (B, 4, 4) grasp wrist poses; q, q_pre: (B, n) grasp and pre-grasp joints.
+
+    Returns:
+        (pre-grasp wrist translations (B, 3), joints (B, n), penetration (B,) m,
+        retreat (B,) m).
+    """
+    dtype = problem.hand.joint_twists.dtype
+    view = problem.jit_view()
+    B = T.shape[0]
+
+    def measure(shift, qq):
+        Td = T.copy()
+        Td[:, :3, 3] = T[:, :3, 3] + shift
+        pen, push = _penetration_and_push(view, jnp.asarray(Td, dtype), jnp.asarray(qq, dtype))
+        return np.asarray(pen, np.float64), np.asarray(push, np.float64)
+
+    tol = config.max_penetration
+    best_q, best_shift = q_pre.copy(), np.zeros((B, 3))
+    best_pen, _ = measure(best_shift, best_q)
+
+    def consider(shift, qs, pen):
+        nonlocal best_q, best_shift, best_pen
+        # Only pre-grasps still above tol change: the first (least) move that clears one
+        # is kept; until then, the least penetrating.
+        take = (best_pen > tol) & (pen < best_pen)
+        best_pen = np.where(take, pen, best_pen)
+        best_q = np.where(take[:, None], qs, best_q)
+        best_shift = np.where(take[:, None], shift, best_shift)
+
+    for s in _OPENINGS:
+        bad = best_pen > tol
+        if not bad.any():
+            break
+        qs = np.where(bad[:, None], q + s * (q_pre - q), best_q)
+        pen, push = measure(np.zeros((B, 3)), qs)
+        consider(np.zeros((B, 3)), qs, pen)
+        for r in _RETREATS:
+            if not (best_pen > tol).any():
+                break
+            consider(r * push, qs, measure(r * push, qs)[0])
+    return (T[:, :3, 3] + best_shift, best_q, best_pen,
+            np.linalg.norm(best_shift, axis=-1))
+
+
 def finalize(problem: GraspProblem, state: GraspBatch, config: SynthesisConfig) -> dict[str, np.ndarray]:
     """Exact checks, statuses, pre-grasp/grasp/squeeze qpos for a batch (NumPy out)."""
     from . import analysis
@@ -950,6 +1040,8 @@ def finalize(problem: GraspProblem, state: GraspBatch, config: SynthesisConfig) 
     q_pre, q_sq = _pregrasp_and_squeeze(problem, state, x, n_in, config)
     T = np.asarray(state.T_world_root())
     wrist = np.concatenate([T[:, :3, 3], np.asarray(lie.quat_from_matrix(jnp.asarray(T[:, :3, :3])))], -1)
+    t_pre, q_pre, pen_pre, retreat = _pregrasp_retreat(problem, T, np.asarray(state.q), q_pre, config)
+    wrist_pre = np.concatenate([t_pre, wrist[:, 3:]], -1)
     q = np.asarray(state.q)
     finite = np.isfinite(terms["total"]) & np.all(np.isfinite(q), -1) & np.all(np.isfinite(wrist), -1)
     status = np.where(
@@ -958,13 +1050,15 @@ def finalize(problem: GraspProblem, state: GraspBatch, config: SynthesisConfig) 
                  np.where(dist > config.max_contact_distance, 3, np.where(~fc, 1, 0))),
     ).astype(np.int8)
     out = {
-        "pregrasp_qpos": np.concatenate([wrist, q_pre], -1),
+        "pregrasp_qpos": np.concatenate([wrist_pre, q_pre], -1),
         "grasp_qpos": np.concatenate([wrist, q], -1),
         "squeeze_qpos": np.concatenate([wrist, q_sq], -1),
         "status": status,
         "fc_exact": fc,
         "epsilon_l1": eps,
         "max_penetration": pen,
+        "pregrasp_penetration": pen_pre,
+        "pregrasp_retreat": retreat,
         "max_contact_distance": dist,
         "metric": np.asarray(terms["metric"]),
         "contact_points": x,
@@ -1090,7 +1184,7 @@ def _run_key(hand_spec: Any, problem: GraspProblem, config: SynthesisConfig) -> 
         "object": [o.kind, o.source, o.scale, o.mesh_hash,
                    np.asarray(o.params).round(12).tolist(), np.asarray(o.pose).round(12).tolist()],
         "config": _config_dict(config),
-        "format": 1,
+        "format": 2,  # 2: pre-grasps retreat out of the object (_pregrasp_retreat)
     }
     blob = json.dumps(ident, sort_keys=True, default=str).encode()
     return hashlib.sha256(blob).hexdigest()

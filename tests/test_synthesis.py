@@ -358,6 +358,65 @@ def test_pregrasp_opens_and_squeeze_closes(run):
     assert np.mean(d_pre) < 0 < np.mean(d_sq)
 
 
+def test_pregrasp_is_moved_out_of_the_object(run):
+    """A pre-grasp that penetrates the object moves out of it (wrist along the
+    penetration's steepest descent, or a smaller finger opening); the others are kept."""
+    from jaxgrasp.synthesis import _hand_object_penetration, _pregrasp_retreat
+
+    prob = run["problem"]
+    g = run["grasp_qpos"]
+    R = np.asarray(jg.lie.quat_to_matrix(jnp.asarray(g[:, 3:7])))
+    T = np.tile(np.eye(4), (len(g), 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = R, g[:, :3]
+    q, q_pre = g[:, 7:], run["pregrasp_qpos"][:, 7:]
+    # Rows 0-2: the whole hand pushed toward the sphere's centre until it is 4-12 mm in.
+    c = np.asarray(prob.obj.pose)[:3, 3]
+    toward = (c - T[:, :3, 3]) / np.linalg.norm(c - T[:, :3, 3], axis=-1, keepdims=True)
+    view = prob.jit_view()
+
+    def deepest(t, qq):
+        Tq = T.copy()
+        Tq[:, :3, 3] = t
+        return np.asarray(_hand_object_penetration(
+            view, jg.forward_kinematics(prob.hand, jnp.asarray(qq), jnp.asarray(Tq))))
+
+    push_in = np.zeros(len(g))
+    for step in np.arange(1, 41) * 0.002:
+        d = deepest(T[:, :3, 3] + step * toward, q_pre)
+        push_in = np.where((push_in == 0) & (d > 0.004), step, push_in)
+    assert np.all(push_in[:3] > 0)
+    push_in[3:] = 0.0
+    T_in = T.copy()
+    T_in[:, :3, 3] += push_in[:, None] * toward
+
+    def pen_at(t, qq):
+        Tq = T_in.copy()
+        Tq[:, :3, 3] = t
+        Tb = jg.forward_kinematics(prob.hand, jnp.asarray(qq), jnp.asarray(Tq))
+        hb = np.asarray(Tb)[:, np.asarray(prob.hand_point_body)]
+        hx = np.einsum("bmij,mj->bmi", hb[..., :3, :3], np.asarray(prob.hand_points)) + hb[..., :3, 3]
+        analytic = np.max(0.035 - np.linalg.norm(hx - c, axis=-1), axis=-1)  # sphere r = 35 mm
+        return np.asarray(_hand_object_penetration(view, Tb)), analytic
+
+    pen0, analytic0 = pen_at(T_in[:, :3, 3], q_pre)
+    tol = CONFIG.max_penetration
+    assert np.all(pen0[:3] > 3 * tol)
+    t_new, q_new, pen, retreat = _pregrasp_retreat(prob, T_in, q, q_pre, CONFIG)
+    got, analytic = pen_at(t_new, q_new)
+    np.testing.assert_allclose(pen, got, atol=1e-9)  # reports what it returns
+    assert np.all(analytic <= pen + 1e-9)  # the hand's surface samples are outside the sphere
+    moved = pen0 > tol
+    assert np.all(pen[moved] <= tol) and np.all(retreat[moved] > 0)
+    np.testing.assert_allclose(np.linalg.norm(t_new - T_in[:, :3, 3], axis=-1), retreat, atol=1e-12)
+    # Pre-grasps within the tolerance are left exactly as they were.
+    np.testing.assert_array_equal(t_new[~moved], T_in[~moved, :3, 3])
+    np.testing.assert_array_equal(q_new[~moved], q_pre[~moved])
+    # The synthesis output carries the measurement; a wrist moves only where it retreated.
+    assert run["pregrasp_penetration"].shape == run["pregrasp_retreat"].shape == (len(g),)
+    still = run["pregrasp_retreat"] == 0
+    np.testing.assert_array_equal(run["pregrasp_qpos"][still, :7], g[still, :7])
+
+
 def test_deterministic_and_no_recompile(sphere, run, traces_of):
     with traces_of("_run_block") as blocks, traces_of("_final_terms") as finals:
         again = synthesize("allegro", sphere, CONFIG, progress=False)
