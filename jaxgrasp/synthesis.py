@@ -974,7 +974,10 @@ def _pregrasp_retreat(problem, T, q, q_pre, config):
     the grasp. A pre-grasp that starts inside the object kicks the free object away as
     physics resolves the overlap: measured on Menagerie Shadow, 128 grasps each, 3 (mustard
     bottle) and 8 (soup can) pre-grasps penetrated MuJoCo's hull by 0.5-12 mm, and 1 of
-    those 11 held. Where the pre-grasp penetrates by more than ``config.max_penetration``,
+    those 11 held. With this repair, Menagerie Shadow on the 11 shared meshes (64 grasps
+    each, seed 1, same grasps both ways): 31 of 704 pre-grasps changed, pre-grasps over
+    1 mm in MuJoCo 28 -> 4, held raw 383 -> 392 (9 gained, none lost; exact McNemar p =
+    0.004). Where the pre-grasp penetrates by more than ``config.max_penetration``,
     the wrist is translated along the direction that reduces the summed squared
     penetration fastest (`_penetration_and_push`), by the smallest of `_RETREATS` that
     clears it; where none does at the full opening, the opening is scaled down by
