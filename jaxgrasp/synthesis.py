@@ -891,6 +891,12 @@ def _final_terms(problem, state: GraspBatch, weights: EnergyWeights):
 
 
 @jax.jit
+def _penetration_at(problem, T_world_root, q):
+    """(B,) `_hand_object_penetration` at wrist poses (B, 4, 4) and joints (B, n)."""
+    return _hand_object_penetration(problem, forward_kinematics(problem.hand, q, T_world_root))
+
+
+@jax.jit
 def _penetration_and_push(problem, T_world_root, q):
     """At wrist poses (B, 4, 4) and joints (B, n): `_hand_object_penetration` (B,) and the
     unit world direction (B, 3) in which translating the whole hand reduces the summed
@@ -995,15 +1001,20 @@ def _pregrasp_retreat(problem, T, q, q_pre, config):
     view = problem.jit_view()
     B = T.shape[0]
 
-    def measure(shift, qq):
+    def measure(shift, qq, push=False):
+        # The forward query alone unless the direction is needed: the gradient's program
+        # is compiled only for runs where some pre-grasp penetrates.
         Td = T.copy()
         Td[:, :3, 3] = T[:, :3, 3] + shift
-        pen, push = _penetration_and_push(view, jnp.asarray(Td, dtype), jnp.asarray(qq, dtype))
-        return np.asarray(pen, np.float64), np.asarray(push, np.float64)
+        args = (view, jnp.asarray(Td, dtype), jnp.asarray(qq, dtype))
+        if not push:
+            return np.asarray(_penetration_at(*args), np.float64)
+        pen, d = _penetration_and_push(*args)
+        return np.asarray(pen, np.float64), np.asarray(d, np.float64)
 
     tol = config.max_penetration
     best_q, best_shift = q_pre.copy(), np.zeros((B, 3))
-    best_pen, _ = measure(best_shift, best_q)
+    best_pen = measure(best_shift, best_q)
 
     def consider(shift, qs, pen):
         nonlocal best_q, best_shift, best_pen
@@ -1019,12 +1030,12 @@ def _pregrasp_retreat(problem, T, q, q_pre, config):
         if not bad.any():
             break
         qs = np.where(bad[:, None], q + s * (q_pre - q), best_q)
-        pen, push = measure(np.zeros((B, 3)), qs)
+        pen, push = measure(np.zeros((B, 3)), qs, push=True)
         consider(np.zeros((B, 3)), qs, pen)
         for r in _RETREATS:
             if not (best_pen > tol).any():
                 break
-            consider(r * push, qs, measure(r * push, qs)[0])
+            consider(r * push, qs, measure(r * push, qs))
     return (T[:, :3, 3] + best_shift, best_q, best_pen,
             np.linalg.norm(best_shift, axis=-1))
 
