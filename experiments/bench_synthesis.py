@@ -212,7 +212,7 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
                      bins: int, validate: bool, workers: int, squeeze: str = "servo",
                      hand_mesh: str = "bounding", polish_steps: int | None = None,
                      polish_fc: float | None = None, search_fc: float | None = None,
-                     seed: int = 0, mu: float | None = None) -> dict:
+                     seed: int = 0, mu: float | None = None, warmup: bool = False) -> dict:
     import jax
 
     from jaxgrasp import geometry, io, synthesis
@@ -238,6 +238,13 @@ def bench_end_to_end(hand: str, obj_spec: str, num: int, steps: int, batch_size:
 
     # As `synthesize` does (same seeds, chunking), timing each compiled block.
     B = min(config.batch_size, config.num)
+    if warmup:
+        # The pre-grasp repair compiles its gradient only once some pre-grasp penetrates;
+        # compile it here so that it never lands in a timed row.
+        dt = problem.hand.joint_twists.dtype
+        jax.block_until_ready(synthesis._penetration_and_push(
+            problem.jit_view(), jax.numpy.tile(jax.numpy.eye(4, dtype=dt), (B, 1, 1)),
+            jax.numpy.zeros((B, problem.hand.n_joints), dt)))
     n_chunks = math.ceil(config.num / B)
     results, block_times, first_block = [], [], None
     t_opt = t_fin = 0.0
@@ -534,7 +541,7 @@ def main(argv: list[str] | None = None) -> int:
                         w = bench_end_to_end(hand, _object_path(name), args.num, args.steps,
                                              args.batch_size, args.entropy_bins, False,
                                              args.workers, args.squeeze, mesh,
-                                             args.polish_steps, pfc, sfc, seed, mu)
+                                             args.polish_steps, pfc, sfc, seed, mu, warmup=True)
                         meta["warmup"].append({"hand": hand, "object": name,
                                                "wall_s": w["wall_s"], "build_s": w["build_s"]})
                     print(f"(b) {hand} ({mesh} mesh links, fc search {sfc} / polish {pfc}, mu {mu}, "
