@@ -531,6 +531,9 @@ def _add_show(sub: Any) -> None:
     p.add_argument("--out", default=None, help="PNG path (default: FILE with .png)")
     p.add_argument("--num", type=int, default=9, help="how many grasps (best first)")
     p.add_argument("--size", type=int, default=320, help="tile size in pixels")
+    p.add_argument("--view", choices=("auto", "fixed"), default="auto",
+                   help="auto: each grasp from the side where the hand hides the object "
+                        "least; fixed: one camera for all (azimuth 135, elevation -25)")
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
@@ -538,7 +541,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
     grasps = io.load_grasps(args.file)
     out = args.out or os.path.splitext(args.file)[0] + ".png"
-    viz.render_grasps(grasps, out, num=args.num, size=args.size)
+    viz.render_grasps(grasps, out, num=args.num, size=args.size, view=args.view)
     print(f"wrote {out}")
     return 0
 

@@ -17,7 +17,7 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-__all__ = ["render_grasps", "render_grasp_images", "write_png", "grid"]
+__all__ = ["render_grasps", "render_grasp_images", "choose_view", "visible_fraction", "write_png", "grid"]
 
 
 def write_png(path: str, image: np.ndarray) -> None:
@@ -70,9 +70,97 @@ def _check_size(size: Any) -> None:
                          f"got {size!r}")
 
 
-def render_grasp_images(gs: Any, indices: Any, size: int = 320) -> list[np.ndarray]:
-    """One (size, size, 3) image per grasp index, at the grasp configuration."""
+_VIEWS = ("auto", "fixed")
+_FIXED_VIEW = (135.0, -25.0)  # azimuth, elevation (degrees)
+_CAM_DISTANCE = 0.45  # m
+_SIDE = (70.0, 115.0)  # degrees off the object -> hand direction that `choose_view` keeps
+_NEAR = 0.1  # m: hand bodies this close to the object give that direction
+
+
+def _object_points(m: Any, d: Any, scene: Any, n: int = 48) -> np.ndarray:
+    """Up to ``n`` world points on the object's collision geoms (mesh vertices; the
+    centre and six points around it for primitives), for the visibility rays."""
+    pts = []
+    for g in scene.obj_geoms:
+        R, x = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g]
+        mid = int(m.geom_dataid[g])
+        if int(m.geom_type[g]) == 7 and mid >= 0:  # mjGEOM_MESH
+            a, k = int(m.mesh_vertadr[mid]), int(m.mesh_vertnum[mid])
+            local = np.asarray(m.mesh_vert[a: a + k], float)
+        else:
+            r = 0.5 * float(m.geom_rbound[g])  # inside any primitive the bound encloses
+            local = np.concatenate([np.zeros((1, 3)), r * np.eye(3), -r * np.eye(3)])
+        pts.append(local @ R.T + x)
+    P = np.concatenate(pts) if pts else np.asarray(d.xpos[scene.obj_body])[None]
+    if len(P) > n:
+        P = P[np.linspace(0, len(P) - 1, n).astype(int)]
+    return P
+
+
+def _cam_dir(az: float, el: float) -> np.ndarray:
+    """Unit vector from the look-at point to a MuJoCo free camera at (azimuth,
+    elevation) degrees."""
+    az, el = np.radians(az), np.radians(el)
+    return -np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+
+
+def visible_fraction(m: Any, d: Any, scene: Any, view: tuple[float, float]) -> float:
+    """Share of the rays from points on the object to a camera at ``view`` (azimuth,
+    elevation in degrees, `_CAM_DISTANCE` from the object) that no hand geom blocks."""
+    import mujoco
+
+    c = np.asarray(d.xpos[scene.obj_body], float)
+    cam = c + _CAM_DISTANCE * _cam_dir(*view)
+    geomid = np.zeros(1, np.int32)
+    free = 0
+    P = _object_points(m, d, scene)
+    for p in P:
+        v = cam - p
+        L = float(np.linalg.norm(v))
+        hit = mujoco.mj_ray(m, d, p, v / L, None, 1, scene.obj_body, geomid)
+        free += hit < 0 or hit > L
+    return free / len(P)
+
+
+def choose_view(m: Any, d: Any, scene: Any) -> tuple[float, float]:
+    """(azimuth, elevation) in degrees of a free camera on the object that sees the
+    grasp from the side, with the object least hidden by the hand.
+
+    Candidates are 12 azimuths x 4 elevations. Kept: views 70-115 degrees off the
+    direction from the object to the mean of the hand's bodies within 10 cm of it
+    (side-on: the fingers and the object both in view, neither behind the palm nor
+    hiding the hand behind the object). Score:
+    `visible_fraction`, ties broken towards the fixed default view. Cheap: about 2k
+    ``mj_ray`` calls per grasp, against about 0.1 s per 64-pixel render."""
+    c = np.asarray(d.xpos[scene.obj_body], float)
+    x = np.asarray(d.xpos[scene.hand_bodies], float).reshape(-1, 3)
+    near = np.linalg.norm(x - c, axis=1) < _NEAR
+    a = (x[near] if near.any() else x).mean(0) - c if len(x) else np.zeros(3)
+    a = a / np.linalg.norm(a) if np.linalg.norm(a) > 1e-9 else np.zeros(3)
+    u0 = _cam_dir(*_FIXED_VIEW)
+    lo, hi = np.cos(np.radians(_SIDE[1])), np.cos(np.radians(_SIDE[0]))
+    best, best_score = _FIXED_VIEW, -np.inf
+    for az in np.arange(0.0, 360.0, 30.0):
+        for el in (-60.0, -35.0, -10.0, 15.0):
+            u = _cam_dir(az, el)
+            if np.any(a) and not lo <= float(u @ a) <= hi:
+                continue
+            score = visible_fraction(m, d, scene, (az, el)) + 1e-3 * float(u @ u0)
+            if score > best_score:
+                best, best_score = (float(az), float(el)), score
+    return best
+
+
+def render_grasp_images(gs: Any, indices: Any, size: int = 320,
+                        view: str = "auto") -> list[np.ndarray]:
+    """One (size, size, 3) image per grasp index, at the grasp configuration.
+
+    ``view="auto"``: each grasp seen from the side that hides the object least
+    (`choose_view`); ``"fixed"``: the same camera for every grasp (azimuth 135,
+    elevation -25 degrees)."""
     _check_size(size)
+    if view not in _VIEWS:
+        raise ValueError(f"view must be one of {_VIEWS}, got {view!r}")
     import mujoco
 
     from .validate import build_scene, make_plan
@@ -101,9 +189,8 @@ def render_grasp_images(gs: Any, indices: Any, size: int = 320) -> list[np.ndarr
         mujoco.mj_forward(m, d)
         cam = mujoco.MjvCamera()
         cam.lookat[:] = d.xpos[scene.obj_body]
-        cam.distance = 0.45
-        cam.azimuth = 135.0
-        cam.elevation = -25.0
+        cam.distance = _CAM_DISTANCE
+        cam.azimuth, cam.elevation = choose_view(m, d, scene) if view == "auto" else _FIXED_VIEW
         renderer.update_scene(d, camera=cam)
         images.append(renderer.render().copy())
     if renderer is not None:
@@ -121,13 +208,14 @@ def _reset(scene: Any, plan: Any, d: Any) -> None:
     d.mocap_quat[scene.mocap_id] = plan.mocap_quat0[0]
 
 
-def render_grasps(gs: Any, path: str, num: int = 9, size: int = 320) -> str:
-    """Render the best `num` grasps of a `GraspSet` into a PNG grid at `path`."""
+def render_grasps(gs: Any, path: str, num: int = 9, size: int = 320, view: str = "auto") -> str:
+    """Render the best `num` grasps of a `GraspSet` into a PNG grid at `path` (``view``:
+    see `render_grasp_images`)."""
     if len(gs) == 0:
         raise ValueError("the grasp file holds no grasps to render")
     if not (isinstance(num, (int, np.integer)) and not isinstance(num, bool) and num >= 1):
         raise ValueError(f"the number of grasps to render must be an integer >= 1, got {num!r}")
     _check_size(size)
     order = _best_first(gs)[:num]
-    write_png(path, grid(render_grasp_images(gs, order, size)))
+    write_png(path, grid(render_grasp_images(gs, order, size, view)))
     return path

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from jaxgrasp import io
-from jaxgrasp.viz import grid, render_grasps, write_png
+from jaxgrasp.viz import (_FIXED_VIEW, _SIDE, _cam_dir, _reset, choose_view, grid, render_grasps,
+                          visible_fraction, write_png)
 
 
 def _read_png(path):
@@ -54,7 +55,56 @@ def test_render_a_grasp(tmp_path):
     # Larger than MuJoCo's default 640-pixel offscreen buffer (was MuJoCo's error).
     render_grasps(gs, path, num=1, size=700)
     assert _read_png(path).shape[0] >= 700
+    # The auto view shows the box the fixed view hides behind the palm: more of the
+    # box's orange in the picture.
+    hidden = _jaw_behind_fixed_camera()
+    orange = {}
+    for view in ("fixed", "auto"):
+        render_grasps(hidden, path, num=1, size=96, view=view)
+        img = _read_png(path).astype(int)
+        orange[view] = int(((img[..., 0] > img[..., 2] + 60) & (img[..., 0] > 100)).sum())
+    assert orange["auto"] > 4 * orange["fixed"] + 20, orange
+    with pytest.raises(ValueError, match="view must be one of"):
+        render_grasps(gs, path, num=1, size=64, view="top")
     for kw, msg in ((dict(num=0), "integer >= 1"), (dict(num=-2), "integer >= 1"),
                     (dict(size=0), r"in \[16, 4096\]"), (dict(size=32.5), "integer")):
         with pytest.raises(ValueError, match=msg):
             render_grasps(gs, path, **{"num": 1, "size": 64, **kw})
+
+
+def _jaw_behind_fixed_camera():
+    """The parallel jaw closed on a box, turned so that the back of its palm faces the
+    fixed default camera: from there the box is hidden."""
+    from scipy.spatial.transform import Rotation
+
+    z = -_cam_dir(*_FIXED_VIEW)  # the jaw's approach axis points away from that camera
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x /= np.linalg.norm(x)
+    R = np.stack([x, np.cross(z, x), z], 1)
+    q = np.zeros((1, 9))
+    q[0, 3:7] = Rotation.from_matrix(R).as_quat()[[3, 0, 1, 2]]
+    return io.GraspSet(hand="parallel_jaw", joint_names=("left_slide", "right_slide"),
+                       obj_path="box:0.02,0.02,0.02", obj_scale=1.0,
+                       obj_pose=np.concatenate([0.06 * z, [1.0, 0, 0, 0]])[None],
+                       pregrasp_qpos=q, grasp_qpos=q, squeeze_qpos=q)
+
+
+def test_auto_view_sees_the_object_the_fixed_view_cannot():
+    import mujoco
+
+    from jaxgrasp.validate import build_scene, make_plan
+
+    gs = _jaw_behind_fixed_camera()
+    scene = build_scene(gs.hand, gs.obj_path[0], 1.0)
+    m, d = scene.model, mujoco.MjData(scene.model)
+    q = gs.grasp_qpos
+    _reset(scene, make_plan(scene, q, q, q, gs.obj_pose), d)
+    mujoco.mj_forward(m, d)
+    assert visible_fraction(m, d, scene, _FIXED_VIEW) < 0.1  # the palm hides the box
+    view = choose_view(m, d, scene)
+    assert visible_fraction(m, d, scene, view) > 0.5
+    # Side-on: never from behind the hand, nor hiding it behind the object.
+    c = d.xpos[scene.obj_body]
+    a = d.xpos[scene.hand_bodies].mean(0) - c  # all within 10 cm of the box here
+    cos = float(_cam_dir(*view) @ a / np.linalg.norm(a))
+    assert np.cos(np.radians(_SIDE[1])) - 1e-9 <= cos <= np.cos(np.radians(_SIDE[0])) + 1e-9
