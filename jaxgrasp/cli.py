@@ -534,15 +534,45 @@ def _add_show(sub: Any) -> None:
     p.add_argument("--view", choices=("auto", "fixed"), default="auto",
                    help="auto: each grasp from the side where the hand hides the object "
                         "least; fixed: one camera for all (azimuth 135, elevation -25)")
+    p.add_argument("--rollout", type=int, default=None, metavar="I",
+                   help="instead of the grid: grasp I of the file (0-based, file order) "
+                        "through the validation protocol in C MuJoCo, as a strip of six "
+                        "frames (pre-grasp, grasp, squeezed, 0.5 / 1 / 2 s into the test)")
+    p.add_argument("--direction", default=None, choices=("+x", "-x", "+y", "-y", "+z", "-z"),
+                   help="with --rollout: the test direction shown (default: the one the "
+                        "object moved farthest in)")
+    p.add_argument("--video", default=None, metavar="PATH",
+                   help="with --rollout: also write the whole rollout (closing and test, "
+                        "25 frames per simulated second) as .gif (Pillow or imageio) or .mp4 "
+                        "(imageio + imageio-ffmpeg: pip install \"jaxgrasp[video]\")")
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
     from . import io, viz
 
     grasps = io.load_grasps(args.file)
-    out = args.out or os.path.splitext(args.file)[0] + ".png"
-    viz.render_grasps(grasps, out, num=args.num, size=args.size, view=args.view)
-    print(f"wrote {out}")
+    if args.rollout is None:
+        if args.video is not None or args.direction is not None:
+            raise SystemExit("jaxgrasp show: --video and --direction need --rollout I "
+                             "(the grasp to roll out)")
+        out = args.out or os.path.splitext(args.file)[0] + ".png"
+        viz.render_grasps(grasps, out, num=args.num, size=args.size, view=args.view)
+        print(f"wrote {out}")
+        return 0
+    out = args.out or f"{os.path.splitext(args.file)[0]}_rollout{args.rollout}.png"
+    try:
+        r = viz.render_rollout(grasps, args.rollout, out, direction=args.direction,
+                               size=args.size, video=args.video, view=args.view)
+    except (ValueError, ImportError, RuntimeError) as e:
+        raise SystemExit(f"jaxgrasp show: {e}") from None
+    when = ", ".join(f"{t:.2f} s" for t in r["times"])
+    moved = r["displacement"]
+    moved = f"{1e3 * moved:.1f} mm" if moved < 1.0 else f"{moved:.2f} m (out of the hand)"
+    print(f"grasp {args.rollout}, test {r['direction']}: the object moved {moved} and turned "
+          f"{r['rotation_deg']:.1f} deg from its start")
+    print(f"wrote {out} (frames at {when}: pre-grasp, grasp, squeezed, test 0.5 / 1 / 2 s)")
+    if args.video:
+        print(f"wrote {args.video}")
     return 0
 
 

@@ -17,7 +17,8 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-__all__ = ["render_grasps", "render_grasp_images", "choose_view", "visible_fraction", "write_png", "grid"]
+__all__ = ["render_grasps", "render_grasp_images", "render_rollout", "write_video", "choose_view",
+           "visible_fraction", "write_png", "grid"]
 
 
 def write_png(path: str, image: np.ndarray) -> None:
@@ -219,3 +220,125 @@ def render_grasps(gs: Any, path: str, num: int = 9, size: int = 320, view: str =
     order = _best_first(gs)[:num]
     write_png(path, grid(render_grasp_images(gs, order, size, view)))
     return path
+
+
+def write_video(path: str, frames: list[np.ndarray], fps: float = 25.0) -> str:
+    """Write (H, W, 3) uint8 frames as a video, atomically: ``.gif`` with Pillow (which
+    merges repeated frames into longer ones), ``.mp4`` and the other formats of
+    imageio's ffmpeg plugin with imageio. Both are optional (``pip install
+    "jaxgrasp[video]"``); a missing one is a clear error, not a traceback."""
+    import tempfile
+
+    from .io import atomic_write_bytes
+
+    if len(frames) == 0:
+        raise ValueError("no frames to write")
+    if not (isinstance(fps, (int, float, np.number)) and np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number, got {fps!r}")
+    ext = os.path.splitext(path)[1].lower()
+    if not ext:
+        raise ValueError(f"say the video format by the file's extension (.gif or .mp4), got {path!r}")
+    frames = [np.ascontiguousarray(f, np.uint8) for f in frames]
+    fd, tmp = tempfile.mkstemp(suffix=ext)
+    os.close(fd)
+    try:
+        if ext == ".gif":
+            try:
+                from PIL import Image
+            except ImportError as e:
+                raise ImportError('writing a .gif needs Pillow: pip install "jaxgrasp[video]"') from e
+            imgs = [Image.fromarray(f) for f in frames]
+            imgs[0].save(tmp, format="GIF", save_all=True, append_images=imgs[1:],
+                         duration=int(round(1000.0 / fps)), loop=0)
+        else:
+            try:
+                import imageio.v2 as imageio
+            except ImportError as e:
+                raise ImportError(f'writing {ext} needs imageio and imageio-ffmpeg: pip install '
+                                  f'"jaxgrasp[video]" (or write a .gif, which needs Pillow only)') from e
+            try:
+                imageio.mimwrite(tmp, frames, fps=float(fps))
+            except Exception as e:  # no ffmpeg backend, or a format it cannot write
+                raise RuntimeError(f"imageio could not write {ext} ({type(e).__name__}: {e}); "
+                                   f"for .mp4 install imageio-ffmpeg, or write a .gif") from e
+        with open(tmp, "rb") as f:
+            atomic_write_bytes(path, f.read())
+    finally:
+        os.unlink(tmp)
+    return path
+
+
+def render_rollout(gs: Any, index: int, path: str, *, direction: str | None = None,
+                   size: int = 240, video: str | None = None, fps: float = 25.0,
+                   view: str = "auto") -> dict[str, Any]:
+    """Grasp ``index`` of a `GraspSet` through the validation protocol (C MuJoCo,
+    `jaxgrasp.validate.trace_grasp`), rendered.
+
+    Writes to ``path`` a PNG strip of six frames: the reset (pre-grasp), the grasp (end
+    of the first closing segment), the squeeze (end of the closing), then 0.5, 1 and 2 s
+    into the test along ``direction`` (one of ``"+x" ... "-z"``; default: the direction
+    the object moved farthest in, so a failing grasp shows how it fails). With
+    ``video``, every recorded frame of that direction's rollout (closing, then the test;
+    one per 10 steps, 40 ms of simulated time) goes to a video (`write_video`). The
+    camera stays where `choose_view` puts it at the grasp (or the fixed view), looking
+    at the object's start, so its motion shows.
+
+    Returns the frame times (s), the direction shown, and its final displacement (m)
+    and rotation (deg)."""
+    _check_size(size)
+    if view not in _VIEWS:
+        raise ValueError(f"view must be one of {_VIEWS}, got {view!r}")
+    n = len(gs)
+    if not (isinstance(index, (int, np.integer)) and not isinstance(index, bool) and 0 <= index < n):
+        raise ValueError(f"grasp index must be an integer in [0, {n}), got {index!r}")
+    import mujoco
+
+    from .validate import DIRECTION_NAMES, build_scene, make_plan
+    from .validate._mujoco import trace_grasp
+
+    if direction is not None and direction not in DIRECTION_NAMES:
+        raise ValueError(f"direction must be one of {DIRECTION_NAMES}, got {direction!r}")
+    i = int(index)
+    scene = build_scene(gs.hand, str(gs.obj_path[i]), float(gs.obj_scale[i]))
+    m = scene.model
+    sl = slice(i, i + 1)
+    m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), size)
+    m.vis.global_.offheight = max(int(m.vis.global_.offheight), size)
+    d = mujoco.MjData(m)
+    at_grasp = make_plan(scene, gs.grasp_qpos[sl], gs.grasp_qpos[sl], gs.grasp_qpos[sl],
+                         gs.obj_pose[sl])
+    _reset(scene, at_grasp, d)
+    mujoco.mj_forward(m, d)
+    cam = mujoco.MjvCamera()
+    cam.lookat[:] = d.xpos[scene.obj_body]
+    cam.distance = _CAM_DISTANCE
+    cam.azimuth, cam.elevation = choose_view(m, d, scene) if view == "auto" else _FIXED_VIEW
+    plan = make_plan(scene, gs.pregrasp_qpos[sl], gs.grasp_qpos[sl], gs.squeeze_qpos[sl],
+                     gs.obj_pose[sl])
+    every = 10
+    # Record states, not pictures: only the frames shown are rendered (a software-GL
+    # render of a mesh hand takes ~0.1 s; the trace records 6 x 71 states).
+    tr = trace_grasp(scene, plan, 0, every=every,
+                     render=lambda dd: (dd.qpos.copy(), dd.mocap_pos.copy(), dd.mocap_quat.copy()))
+    disp = np.linalg.norm(tr["obj_pos"], axis=-1)  # (6, K)
+    k = (int(np.argmax(disp[:, -1])) if direction is None else DIRECTION_NAMES.index(direction))
+    t = tr["t"]
+    close = int(tr["closing_steps"]) // every
+    picks = [0, close // 2, close] + [int(np.argmin(np.abs(t - (t[close] + s))))
+                                      for s in (0.5, 1.0, 2.0)]
+    states = tr["frames"][k]
+    renderer = mujoco.Renderer(m, size, size)
+    try:
+        def render(j: int) -> np.ndarray:
+            d.qpos[:], d.mocap_pos[:], d.mocap_quat[:] = states[j]
+            mujoco.mj_forward(m, d)
+            renderer.update_scene(d, camera=cam)
+            return renderer.render().copy()
+
+        write_png(path, grid([render(j) for j in picks], cols=len(picks)))
+        if video is not None:
+            write_video(video, [render(j) for j in range(len(states))], fps)
+    finally:
+        renderer.close()
+    return dict(direction=DIRECTION_NAMES[k], times=[float(t[j]) for j in picks],
+                displacement=float(disp[k, -1]), rotation_deg=float(tr["rot_deg"][k, -1]))

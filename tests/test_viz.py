@@ -2,6 +2,7 @@
 
 import os
 import struct
+import warnings
 import zlib
 
 import numpy as np
@@ -108,3 +109,72 @@ def test_auto_view_sees_the_object_the_fixed_view_cannot():
     a = d.xpos[scene.hand_bodies].mean(0) - c  # all within 10 cm of the box here
     cos = float(_cam_dir(*view) @ a / np.linalg.norm(a))
     assert np.cos(np.radians(_SIDE[1])) - 1e-9 <= cos <= np.cos(np.radians(_SIDE[0])) + 1e-9
+
+
+def _jaw_rollouts():
+    """Two parallel-jaw grasps on a box (notebook 04): squeezed past contact (holds) and
+    left open at the squeeze (nothing grips the box)."""
+    row = lambda q: np.c_[np.tile([0, 0, 0, 1, 0, 0, 0.0], (2, 1)), q, q]
+    return io.GraspSet(hand="parallel_jaw", joint_names=("left_slide", "right_slide"),
+                       obj_path="box:0.02,0.02,0.02", obj_scale=1.0,
+                       obj_pose=np.tile([0, 0, 0.07, 1, 0, 0, 0.0], (2, 1)),
+                       pregrasp_qpos=row(np.full(2, 0.035)), grasp_qpos=row(np.full(2, 0.02)),
+                       squeeze_qpos=row(np.array([0.01, 0.035])))
+
+
+@pytest.mark.slow
+def test_render_rollout_strip_and_video(tmp_path):
+    from jaxgrasp.validate import validate_grasps
+    from jaxgrasp.viz import render_rollout
+
+    gs = _jaw_rollouts()
+    held = validate_grasps(gs).extras["valid/success"]
+    assert held.tolist() == [True, False]
+    path, gif = str(tmp_path / "r.png"), str(tmp_path / "r.gif")
+    try:
+        r = render_rollout(gs, 0, path, size=48, direction="+z")
+    except Exception as e:
+        if "gl" in str(e).lower():
+            pytest.skip(f"no offscreen OpenGL here ({e})")
+        raise
+    img = _read_png(path)
+    assert img.shape[:2] == (48 + 2 * 4, 6 * 48 + 7 * 4) and img.std() > 1.0
+    assert r["direction"] == "+z" and r["displacement"] < 0.05  # it held
+    np.testing.assert_allclose(r["times"], [0.0, 0.4, 0.8, 1.28, 1.8, 2.8], atol=1e-9)
+    # The open squeeze loses the box; by default the strip shows the direction it left in.
+    r = render_rollout(gs, 1, path, size=48)
+    assert r["displacement"] > 0.05
+    PIL = pytest.importorskip("PIL.Image")
+    render_rollout(gs, 1, path, size=32, video=gif, direction=r["direction"])
+    with PIL.open(gif) as v:  # Pillow merges repeated frames into longer ones
+        ms = 0
+        for f in range(v.n_frames):
+            v.seek(f)
+            ms += v.info["duration"]
+    assert 2 <= v.n_frames <= 71 and ms == 71 * 40  # the reset + 20 closing + 50 test records
+    # .mp4 goes through imageio + imageio-ffmpeg, optional: written, or a clear error.
+    mp4 = str(tmp_path / "r.mp4")
+    try:
+        with warnings.catch_warnings():  # imageio-ffmpeg forks ffmpeg; JAX warns on fork
+            warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
+            render_rollout(gs, 1, path, size=32, video=mp4)
+        assert os.path.getsize(mp4) > 0
+    except (ImportError, RuntimeError) as e:
+        assert "imageio" in str(e) and not os.path.exists(mp4)
+    for kw, msg in ((dict(index=2), r"integer in \[0, 2\)"), (dict(index=True), "integer"),
+                    (dict(direction="up"), "direction must be one of"),
+                    (dict(view="top"), "view must be one of"),
+                    (dict(video=str(tmp_path / "noext")), "extension")):
+        with pytest.raises(ValueError, match=msg):
+            render_rollout(gs, **{"index": 0, "path": path, "size": 32, **kw})
+
+
+def test_show_options_need_a_rollout(tmp_path, capsys):
+    from jaxgrasp.cli import main
+
+    path = str(tmp_path / "g.npz")
+    io.save_grasps(path, _jaw_rollouts())
+    with pytest.raises(SystemExit, match="need --rollout"):
+        main(["show", path, "--video", str(tmp_path / "v.gif")])
+    with pytest.raises(SystemExit, match=r"integer in \[0, 2\)"):
+        main(["show", path, "--rollout", "5"])
