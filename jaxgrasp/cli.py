@@ -49,6 +49,11 @@ def _add_synthesize(sub: Any) -> None:
     p.add_argument("--steps", type=int, default=d.steps, help="optimizer steps per candidate")
     p.add_argument("--polish-steps", type=int, default=d.polish_steps,
                    help="steps after the search that push penetration out at fixed contacts")
+    p.add_argument("--pad-cos", type=float, default=d.pad_cos,
+                   help="cosine of the finger-pad cone of the contact candidates; 0.2 "
+                        "(78 degrees) lets contacts sit on the links' edges and held more "
+                        "Menagerie Shadow grasps (54.8 -> 60.6%% of 1,024, Allegro 73.9 -> "
+                        "73.3%%; experiments/ablation_pad_cos.py)")
     p.add_argument("--hold", type=float, default=d.polish_weights.hold,
                    help="polish weight of the force the contacts need to hold the "
                         "validation's push through the centre of mass (N per N; "
@@ -118,7 +123,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         k: v for k, v in dict(num=args.num, seed=args.seed, steps=args.steps,
                               polish_steps=args.polish_steps,
                               batch_size=args.batch_size, n_contacts=args.contacts,
-                              mu=args.mu).items() if v is not None
+                              mu=args.mu, pad_cos=args.pad_cos).items() if v is not None
     }
     overrides["palm_contact"] = args.palm_contact
     overrides["object_collision"] = None if args.collision == "mesh" else args.collision
@@ -136,7 +141,8 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         msg = str(e)
         for field_name, flag in (("num", "--num"), ("seed", "--seed"), ("steps", "--steps"),
                                  ("polish_steps", "--polish-steps"), ("mu", "--mu"),
-                                 ("batch_size", "--batch-size"), ("n_contacts", "--contacts")):
+                                 ("batch_size", "--batch-size"), ("n_contacts", "--contacts"),
+                                 ("pad_cos", "--pad-cos")):
             msg = msg.replace(f"SynthesisConfig.{field_name} ", f"{flag} ")
         msg = msg.replace("None (one contact per finger)", "omitted (one contact per finger)")
         print(f"jaxgrasp synthesize: error: {msg}", file=sys.stderr)

@@ -114,6 +114,22 @@ class SynthesisConfig:
     # 67.2% (within the +-4-7 points per row of such runs) while status ok fell 248 ->
     # 165 of 320 (the palm often ends > 2 mm off the surface).
     palm_contact: bool = False
+    # Contact candidates: a point of a distal or medial link is on the pad where its
+    # normal is within arccos(pad_cos) of the direction the closing motion moves it
+    # (`jaxgrasp.collision.contact_candidates`; 12 per link either way). 0.2 (78 deg)
+    # instead of 0.5 (60): Shadow and LEAP grasps that end "contact far" touch with a
+    # link's edge while its nearest pad candidate sits 2-5 mm off, and the wider pad
+    # reaches those edges. `experiments/ablation_pad_cos.py` (64 per row, servo squeeze,
+    # C validation), held raw 0.5 -> 0.2: seed 1 on the 11 shared meshes, Menagerie
+    # Allegro 77.8 -> 75.6%, Shadow 55.4 -> 61.1% (status ok 615 -> 616, 461 -> 457);
+    # seed 2 on five of them, Allegro 65.3 -> 68.4%, Shadow 53.4 -> 59.4% (ok 266 ->
+    # 275, 205 -> 216); LEAP + mustard 70.3 -> 73.4% (ok 35 -> 48). Both seeds: Allegro
+    # 73.9 -> 73.3% (noise), Shadow 54.8 -> 60.6% of 1,024 (two-proportion z = 2.7).
+    # Not the default: on the Robotiq 2F-85 the wide cone also takes the outer faces of
+    # the spring links (a quarter of its pad candidates face away from the palm), and a
+    # filter against that changes every hand's candidates, so it needs its own
+    # measurement first.
+    pad_cos: float = 0.5
     mu: float = 0.6  # friction used by the metric (the validation protocol's 0.6)
     # None: point contacts with friction, or soft fingers when there are < 3 contacts
     # (two point contacts can never resist a torque about the line between them).
@@ -280,6 +296,9 @@ class SynthesisConfig:
             raise bad("init_pool", "a finite number >= 1 (1: no preference)")
         if not (0.0 <= self.switch_prob <= 1.0):
             raise bad("switch_prob", "a probability in [0, 1]")
+        if not (isinstance(self.pad_cos, (int, float, np.floating, np.integer))
+                and -1.0 < self.pad_cos < 1.0):
+            raise bad("pad_cos", "a cosine in (-1, 1) (0.5: a 60-degree cone)")
         if not np.isfinite(self.penetration_margin):
             raise bad("penetration_margin", "finite")
         d = tuple(self.init_distance)
@@ -354,7 +373,8 @@ def build_problem(
         obj = _geometry.collision_object(obj, config.object_collision)
     geom = _collision.hand_geometry(hand_spec if isinstance(hand_spec, str) else hand.source, hand,
                                     mesh=config.hand_mesh)
-    cands = _collision.contact_candidates(geom, hand, include_palm=config.palm_contact)
+    cands = _collision.contact_candidates(geom, hand, include_palm=config.palm_contact,
+                                          pad_cos=config.pad_cos)
     hs = _collision.hand_surface_points(geom, config.n_hand_points_per_geom)
     cores = _collision.hand_core_points(geom, config.core_spacing)
     op, _ = _geometry.sample_surface(obj, config.n_object_points, seed=config.seed)

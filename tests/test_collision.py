@@ -533,6 +533,28 @@ def test_contact_candidates(spec, mesh):
     assert facing[kind == "pad"].mean() >= 0.8, f"{spec}: pads facing the palm {facing.mean()}"
 
 
+def test_a_wider_pad_cone_reaches_round_the_links():
+    """pad_cos 0.2 (78 degrees) against 0.5 (60): every pad link keeps candidates, and
+    their normals spread wider about the link's mean pad normal (they reach round the
+    link's sides and edges, where flexed fingers often touch)."""
+    hand, geom = _loaded("allegro")
+    spread = {}
+    for cos in (0.5, 0.2):
+        c = contact_candidates(geom, hand, n_per_link=12, pool=400, pad_cos=cos)
+        N, body, kind = np.asarray(c.normals), np.array(c.body), np.array(c.kind)
+        out = {}
+        for b in sorted(set(body[kind == "pad"])):
+            n = N[(body == b) & (kind == "pad")]
+            mean = n.mean(0) / np.linalg.norm(n.mean(0))
+            out[b] = np.degrees(np.arccos(np.clip(n @ mean, -1, 1))).max()
+        spread[cos] = out
+    assert set(spread[0.2]) == set(spread[0.5]) and len(spread[0.5]) >= 8
+    info = {hand.body_names[b]: (spread[0.5][b], spread[0.2][b]) for b in spread[0.5]}
+    # Box links whose side faces stand at 90 degrees to the closing motion keep one face.
+    assert all(spread[0.2][b] >= spread[0.5][b] - 1e-6 for b in spread[0.5]), info
+    assert sum(spread[0.2][b] > spread[0.5][b] + 5.0 for b in spread[0.5]) >= len(spread[0.5]) / 3, info
+
+
 def test_parallel_jaw_pads_face_each_other():
     hand, _ = _loaded("parallel_jaw")
     c = _cands("parallel_jaw")

@@ -66,6 +66,13 @@ def test_palm_contact_adds_a_slot_on_the_palm(sphere, problem):
     assert np.all(np.isin(np.asarray(st.contact_idx)[:, 4], slots[4, :counts[4]]))
 
 
+def test_pad_cone_setting_reaches_the_candidates(sphere, problem):
+    prob = build_problem("allegro", sphere, dataclasses.replace(CONFIG, pad_cos=0.5))[0]
+    wide = build_problem("allegro", sphere, dataclasses.replace(CONFIG, pad_cos=0.2))[0]
+    assert wide.cand_points.shape == prob.cand_points.shape  # 12 per link either way
+    assert not np.allclose(np.asarray(wide.cand_normals), np.asarray(prob.cand_normals))
+
+
 def test_least_width_across_a_box_and_its_batch():
     from jaxgrasp.synthesis import least_width_across
 
@@ -571,6 +578,7 @@ def test_cli_bad_input_is_a_clear_error(argv, message, tmp_path, capsys):
         (dict(num=4.0), "num must be an integer >= 1"),
         (dict(init_distance=(0.02, 0.0)), "init_distance must be a finite"),
         (dict(switch_prob=1.5), "switch_prob must be a probability"),
+        (dict(pad_cos=1.0), r"pad_cos must be a cosine in \(-1, 1\)"),
         (dict(squeeze_force=0.0), "squeeze_force must be a finite number > 0"),
         (dict(weights=EnergyWeights(fc=float("nan"))), r"weights must be finite .* fc=nan"),
     ],
