@@ -152,6 +152,32 @@ def choose_view(m: Any, d: Any, scene: Any) -> tuple[float, float]:
     return best
 
 
+def _grasp_camera(scene: Any, gs: Any, i: int, d: Any, view: str) -> Any:
+    """Put grasp ``i`` of ``gs`` (its grasp configuration) into ``d`` and return the
+    free camera on the object for ``view`` ("auto": `choose_view`; "fixed")."""
+    import mujoco
+
+    from .validate import make_plan
+
+    m = scene.model
+    sl = slice(int(i), int(i) + 1)
+    plan = make_plan(scene, gs.grasp_qpos[sl], gs.grasp_qpos[sl], gs.grasp_qpos[sl],
+                     gs.obj_pose[sl])
+    _reset(scene, plan, d)
+    mujoco.mj_forward(m, d)
+    cam = mujoco.MjvCamera()
+    cam.lookat[:] = d.xpos[scene.obj_body]
+    cam.distance = _CAM_DISTANCE
+    cam.azimuth, cam.elevation = choose_view(m, d, scene) if view == "auto" else _FIXED_VIEW
+    return cam
+
+
+def _fit_offscreen(m: Any, size: int) -> None:
+    """MuJoCo's offscreen buffer is 640 x 480 unless the model asks for more."""
+    m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), size)
+    m.vis.global_.offheight = max(int(m.vis.global_.offheight), size)
+
+
 def render_grasp_images(gs: Any, indices: Any, size: int = 320,
                         view: str = "auto") -> list[np.ndarray]:
     """One (size, size, 3) image per grasp index, at the grasp configuration.
@@ -164,7 +190,7 @@ def render_grasp_images(gs: Any, indices: Any, size: int = 320,
         raise ValueError(f"view must be one of {_VIEWS}, got {view!r}")
     import mujoco
 
-    from .validate import build_scene, make_plan
+    from .validate import build_scene
 
     images = []
     scenes: dict[tuple[str, float], Any] = {}
@@ -178,20 +204,10 @@ def render_grasp_images(gs: Any, indices: Any, size: int = 320,
         if renderer is None or renderer.model is not m:
             if renderer is not None:
                 renderer.close()
-            # MuJoCo's offscreen buffer is 640 x 480 unless the model asks for more.
-            m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), size)
-            m.vis.global_.offheight = max(int(m.vis.global_.offheight), size)
+            _fit_offscreen(m, size)
             renderer = mujoco.Renderer(m, size, size)
         d = mujoco.MjData(m)
-        sl = slice(int(i), int(i) + 1)
-        plan = make_plan(scene, gs.grasp_qpos[sl], gs.grasp_qpos[sl], gs.grasp_qpos[sl],
-                         gs.obj_pose[sl])
-        _reset(scene, plan, d)
-        mujoco.mj_forward(m, d)
-        cam = mujoco.MjvCamera()
-        cam.lookat[:] = d.xpos[scene.obj_body]
-        cam.distance = _CAM_DISTANCE
-        cam.azimuth, cam.elevation = choose_view(m, d, scene) if view == "auto" else _FIXED_VIEW
+        cam = _grasp_camera(scene, gs, i, d, view)
         renderer.update_scene(d, camera=cam)
         images.append(renderer.render().copy())
     if renderer is not None:
@@ -302,17 +318,9 @@ def render_rollout(gs: Any, index: int, path: str, *, direction: str | None = No
     scene = build_scene(gs.hand, str(gs.obj_path[i]), float(gs.obj_scale[i]))
     m = scene.model
     sl = slice(i, i + 1)
-    m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), size)
-    m.vis.global_.offheight = max(int(m.vis.global_.offheight), size)
+    _fit_offscreen(m, size)
     d = mujoco.MjData(m)
-    at_grasp = make_plan(scene, gs.grasp_qpos[sl], gs.grasp_qpos[sl], gs.grasp_qpos[sl],
-                         gs.obj_pose[sl])
-    _reset(scene, at_grasp, d)
-    mujoco.mj_forward(m, d)
-    cam = mujoco.MjvCamera()
-    cam.lookat[:] = d.xpos[scene.obj_body]
-    cam.distance = _CAM_DISTANCE
-    cam.azimuth, cam.elevation = choose_view(m, d, scene) if view == "auto" else _FIXED_VIEW
+    cam = _grasp_camera(scene, gs, i, d, view)
     plan = make_plan(scene, gs.pregrasp_qpos[sl], gs.grasp_qpos[sl], gs.squeeze_qpos[sl],
                      gs.obj_pose[sl])
     every = 10
