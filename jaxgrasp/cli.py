@@ -549,7 +549,7 @@ def _add_show(sub: Any) -> None:
                         "object moved farthest in)")
     p.add_argument("--video", default=None, metavar="PATH",
                    help="with --rollout: also write the whole rollout (closing and test, "
-                        "25 frames per simulated second) as .gif (Pillow or imageio) or .mp4 "
+                        "25 frames per simulated second) as .gif (Pillow) or .mp4 "
                         "(imageio + imageio-ffmpeg: pip install \"jaxgrasp[video]\")")
 
 

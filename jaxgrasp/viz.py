@@ -238,6 +238,18 @@ def render_grasps(gs: Any, path: str, num: int = 9, size: int = 320, view: str =
     return path
 
 
+def _check_video(path: str, fps: float) -> str:
+    """The video's extension, after checking what `write_video` can be given (before
+    any physics runs for it)."""
+    if not (isinstance(fps, (int, float, np.number)) and not isinstance(fps, bool)
+            and np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number, got {fps!r}")
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    if not ext:
+        raise ValueError(f"say the video format by the file's extension (.gif or .mp4), got {path!r}")
+    return ext
+
+
 def write_video(path: str, frames: list[np.ndarray], fps: float = 25.0) -> str:
     """Write (H, W, 3) uint8 frames as a video, atomically: ``.gif`` with Pillow (which
     merges repeated frames into longer ones), ``.mp4`` and the other formats of
@@ -249,11 +261,7 @@ def write_video(path: str, frames: list[np.ndarray], fps: float = 25.0) -> str:
 
     if len(frames) == 0:
         raise ValueError("no frames to write")
-    if not (isinstance(fps, (int, float, np.number)) and np.isfinite(fps) and fps > 0):
-        raise ValueError(f"fps must be a positive number, got {fps!r}")
-    ext = os.path.splitext(path)[1].lower()
-    if not ext:
-        raise ValueError(f"say the video format by the file's extension (.gif or .mp4), got {path!r}")
+    ext = _check_video(path, fps)
     frames = [np.ascontiguousarray(f, np.uint8) for f in frames]
     fd, tmp = tempfile.mkstemp(suffix=ext)
     os.close(fd)
@@ -314,6 +322,8 @@ def render_rollout(gs: Any, index: int, path: str, *, direction: str | None = No
 
     if direction is not None and direction not in DIRECTION_NAMES:
         raise ValueError(f"direction must be one of {DIRECTION_NAMES}, got {direction!r}")
+    if video is not None:
+        _check_video(video, fps)
     i = int(index)
     scene = build_scene(gs.hand, str(gs.obj_path[i]), float(gs.obj_scale[i]))
     m = scene.model

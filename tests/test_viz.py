@@ -114,7 +114,7 @@ def test_auto_view_sees_the_object_the_fixed_view_cannot():
 def _jaw_rollouts():
     """Two parallel-jaw grasps on a box (notebook 04): squeezed past contact (holds) and
     left open at the squeeze (nothing grips the box)."""
-    row = lambda q: np.c_[np.tile([0, 0, 0, 1, 0, 0, 0.0], (2, 1)), q, q]
+    row = lambda q: np.c_[np.tile([0, 0, 0, 1, 0, 0, 0.0], (2, 1)), q, q]  # noqa: E731
     return io.GraspSet(hand="parallel_jaw", joint_names=("left_slide", "right_slide"),
                        obj_path="box:0.02,0.02,0.02", obj_scale=1.0,
                        obj_pose=np.tile([0, 0, 0.07, 1, 0, 0, 0.0], (2, 1)),
@@ -164,7 +164,8 @@ def test_render_rollout_strip_and_video(tmp_path):
     for kw, msg in ((dict(index=2), r"integer in \[0, 2\)"), (dict(index=True), "integer"),
                     (dict(direction="up"), "direction must be one of"),
                     (dict(view="top"), "view must be one of"),
-                    (dict(video=str(tmp_path / "noext")), "extension")):
+                    (dict(video=str(tmp_path / "noext")), "extension"),
+                    (dict(video=gif, fps=0), "fps must be a positive")):
         with pytest.raises(ValueError, match=msg):
             render_rollout(gs, **{"index": 0, "path": path, "size": 32, **kw})
 
