@@ -125,10 +125,11 @@ class SynthesisConfig:
     # seed 2 on five of them, Allegro 65.3 -> 68.4%, Shadow 53.4 -> 59.4% (ok 266 ->
     # 275, 205 -> 216); LEAP + mustard 70.3 -> 73.4% (ok 35 -> 48). Both seeds: Allegro
     # 73.9 -> 73.3% (noise), Shadow 54.8 -> 60.6% of 1,024 (two-proportion z = 2.7).
-    # Not the default: on the Robotiq 2F-85 the wide cone also takes the outer faces of
-    # the spring links (a quarter of its pad candidates face away from the palm), and a
-    # filter against that changes every hand's candidates, so it needs its own
-    # measurement first.
+    # Robotiq 2F-85 + can / mustard: held raw 3.9% either way (128). Not the default
+    # yet: with coarser candidate pools (8 per link from 200 samples) the wide cone
+    # puts a quarter of the 2F-85's pad candidates on outer faces of its spring links,
+    # facing away from the palm, and the filters against that that I tried change
+    # every hand's candidates, so they need their own measurement first.
     pad_cos: float = 0.5
     mu: float = 0.6  # friction used by the metric (the validation protocol's 0.6)
     # None: point contacts with friction, or soft fingers when there are < 3 contacts
