@@ -16,7 +16,8 @@ if os.path.isdir(_MENAGERIE):
     os.environ.setdefault("MENAGERIE_ROOT", os.path.abspath(_MENAGERIE))
 HANDS = {"allegro": "menagerie:wonik_allegro/right_hand",
          "shadow": "menagerie:shadow_hand/right_hand",
-         "leap": "menagerie:leap_hand/right_hand"}
+         "leap": "menagerie:leap_hand/right_hand",
+         "robotiq": "menagerie:robotiq_2f85/2f85"}
 OBJS = {"mustard": "ycb_006_mustard_bottle.obj", "can": "ycb_005_tomato_soup_can.obj",
         "random_000": "pb_random_000.obj", "cracker": "ycb_003_cracker_box.obj",
         "mug": "pb_mug.obj", "duck": "pb_duck.obj", "sphere": "pb_sphere_6cm.obj",

@@ -20,8 +20,11 @@ How the fingers and their closing side are found (nothing is per hand):
    it (n . v / |v| >= 0.5) and faces the palm (n . (p_palm - x) > 0 at the mid-range
    posture, p_palm the centroid of the palm's surface samples; without this, fingers
    whose motion towards c includes abduction, such as the little finger, get pads on
-   their sides). It is on the tip cap when its normal makes less than 60 degrees with
-   the distal link's direction towards the tip point.
+   their sides) and faces the centroid of the palm's inner face (the palm points of
+   step 5; without this, a wide cone puts pads on the outer faces of links that stand
+   beside the palm, such as the Robotiq 2F-85's spring links). It is on the tip cap
+   when its normal makes less than 60 degrees with the distal link's direction towards
+   the tip point.
 5. Optional palm candidates: palm surface points whose normal makes less than 45 degrees
    with the direction from p_palm to c (at the mid-range posture).
 
@@ -283,6 +286,15 @@ def contact_candidates(
     else:  # no palm geometry: the fingers' common base
         palm_centre = np.mean([T_mid[f.links[0], :3, 3] for f in fingers], axis=0)
 
+    # The palm's inner face: palm surface points whose normal is within arccos(palm_cos)
+    # of the direction from the palm's centroid to the grasp centre (step 5's rule).
+    u_in = centre - palm_centre
+    u_in /= max(np.linalg.norm(u_in), 1e-12)
+    inner = [world(b, P[(N @ T_mid[b, :3, :3].T) @ u_in >= palm_cos])
+             for _, b, P, N in pools if b in palm_bodies]
+    inner = [x for x in inner if len(x)]
+    inner_centre = np.concatenate(inner).mean(axis=0) if inner else palm_centre
+
     T0 = np.asarray(hand.T_root_body0)
     pts, nrm, body, finger, kind = [], [], [], [], []
 
@@ -311,6 +323,10 @@ def contact_candidates(
                 # ... and faces the palm (drops sideways-moving surfaces of fingers whose
                 # closing motion includes abduction towards the grasp centre).
                 pad &= (nw * (palm_centre - world(b, P))).sum(1) > 0
+                # ... and faces the palm's inner face: with a wide cone the outer faces
+                # of links beside the palm (the Robotiq 2F-85's spring links) still
+                # face the palm's centroid but look away from where the object sits.
+                pad &= (nw * (inner_centre - world(b, P))).sum(1) > 0
                 tip = np.zeros(len(P), bool)
                 if lk == distal:
                     # Tip direction expressed in body b's frame at the reference posture.
