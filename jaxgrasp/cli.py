@@ -51,9 +51,9 @@ def _add_synthesize(sub: Any) -> None:
                    help="steps after the search that push penetration out at fixed contacts")
     p.add_argument("--pad-cos", type=float, default=d.pad_cos,
                    help="cosine of the finger-pad cone of the contact candidates; 0.2 "
-                        "(78 degrees) lets contacts sit on the links' edges and held more "
-                        "Menagerie Shadow grasps (54.8 -> 60.6%% of 1,024, Allegro 73.9 -> "
-                        "73.3%%; experiments/ablation_pad_cos.py)")
+                        "(78 degrees) lets contacts sit on the links' edges: it held more "
+                        "Menagerie Shadow grasps than 0.5 (60 degrees; 54.8 -> 60.6%% of "
+                        "1,024, Allegro 73.9 -> 74.6%%; experiments/ablation_pad_cos.py)")
     p.add_argument("--hold", type=float, default=d.polish_weights.hold,
                    help="polish weight of the force the contacts need to hold the "
                         "validation's push through the centre of mass (N per N; "

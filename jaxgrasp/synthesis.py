@@ -117,20 +117,17 @@ class SynthesisConfig:
     # Contact candidates: a point of a distal or medial link is on the pad where its
     # normal is within arccos(pad_cos) of the direction the closing motion moves it
     # (`jaxgrasp.collision.contact_candidates`; 12 per link either way). 0.2 (78 deg)
-    # instead of 0.5 (60): Shadow and LEAP grasps that end "contact far" touch with a
+    # rather than 0.5 (60): Shadow and LEAP grasps that end "contact far" touch with a
     # link's edge while its nearest pad candidate sits 2-5 mm off, and the wider pad
     # reaches those edges. `experiments/ablation_pad_cos.py` (64 per row, servo squeeze,
-    # C validation), held raw 0.5 -> 0.2: seed 1 on the 11 shared meshes, Menagerie
-    # Allegro 77.8 -> 75.6%, Shadow 55.4 -> 61.1% (status ok 615 -> 616, 461 -> 457);
-    # seed 2 on five of them, Allegro 65.3 -> 68.4%, Shadow 53.4 -> 59.4% (ok 266 ->
-    # 275, 205 -> 216); LEAP + mustard 70.3 -> 73.4% (ok 35 -> 48). Both seeds: Allegro
-    # 73.9 -> 73.3% (noise), Shadow 54.8 -> 60.6% of 1,024 (two-proportion z = 2.7).
-    # Robotiq 2F-85 + can / mustard: held raw 3.9% either way (128). Not the default
-    # yet: with coarser candidate pools (8 per link from 200 samples) the wide cone
-    # puts a quarter of the 2F-85's pad candidates on outer faces of its spring links,
-    # facing away from the palm, and the filters against that that I tried change
-    # every hand's candidates, so they need their own measurement first.
-    pad_cos: float = 0.5
+    # C validation), held raw 0.5 -> 0.2: Menagerie Shadow 54.8 -> 60.6% of 1,024 (seed
+    # 1 on the 11 shared meshes 55.4 -> 61.1%, seed 2 on five 53.4 -> 59.4%;
+    # two-proportion z = 2.7), Menagerie Allegro 73.9 -> 74.6% (seed 1 77.8 -> 77.8%,
+    # status ok 615 -> 600; seed 2 65.3 -> 67.5%, ok 266 -> 275), LEAP + mustard 70.3
+    # -> 73.4% (ok 35 -> 48), Robotiq 2F-85 + can / mustard 4.7 -> 3.9% (6 -> 5 of 128,
+    # ok 35 -> 109). The candidates also face the palm's inner face, which keeps the
+    # wide cone off the outer faces of the 2F-85's spring links.
+    pad_cos: float = 0.2
     mu: float = 0.6  # friction used by the metric (the validation protocol's 0.6)
     # None: point contacts with friction, or soft fingers when there are < 3 contacts
     # (two point contacts can never resist a torque about the line between them).
@@ -299,7 +296,7 @@ class SynthesisConfig:
             raise bad("switch_prob", "a probability in [0, 1]")
         if not (isinstance(self.pad_cos, (int, float, np.floating, np.integer))
                 and -1.0 < self.pad_cos < 1.0):
-            raise bad("pad_cos", "a cosine in (-1, 1) (0.5: a 60-degree cone)")
+            raise bad("pad_cos", "a cosine in (-1, 1) (0.2: a 78-degree cone)")
         if not np.isfinite(self.penetration_margin):
             raise bad("penetration_margin", "finite")
         d = tuple(self.init_distance)

@@ -16,8 +16,9 @@ How the fingers and their closing side are found (nothing is per hand):
    not shared with other fingers). This fixes the sign of every joint without knowing
    the hand: the Allegro's flexion is +q, the parallel jaw closes with -q.
 4. A surface point of the distal or medial link is on the pad (closing side) when its
-   outward normal makes less than 60 degrees with the velocity the closing motion gives
-   it (n . v / |v| >= 0.5) and faces the palm (n . (p_palm - x) > 0 at the mid-range
+   outward normal makes less than 78 degrees with the velocity the closing motion gives
+   it (n . v / |v| >= pad_cos = 0.2; a wide cone, so that pads reach round the links'
+   edges, where flexed fingers often touch) and faces the palm (n . (p_palm - x) > 0 at the mid-range
    posture, p_palm the centroid of the palm's surface samples; without this, fingers
    whose motion towards c includes abduction, such as the little finger, get pads on
    their sides) and faces the centroid of the palm's inner face (the palm points of
@@ -211,7 +212,7 @@ def contact_candidates(
     *,
     include_palm: bool = False,
     links_per_finger: int = 2,
-    pad_cos: float = 0.5,
+    pad_cos: float = 0.2,
     tip_cos: float = 0.5,
     palm_cos: float = 0.7,
     pool: int = 400,
