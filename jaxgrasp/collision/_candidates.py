@@ -17,15 +17,15 @@ How the fingers and their closing side are found (nothing is per hand):
    the hand: the Allegro's flexion is +q, the parallel jaw closes with -q.
 4. A surface point of the distal or medial link is on the pad (closing side) when its
    outward normal makes less than 78 degrees with the velocity the closing motion gives
-   it (n . v / |v| >= pad_cos = 0.2; a wide cone, so that pads reach round the links'
-   edges, where flexed fingers often touch) and faces the palm (n . (p_palm - x) > 0 at the mid-range
-   posture, p_palm the centroid of the palm's surface samples; without this, fingers
-   whose motion towards c includes abduction, such as the little finger, get pads on
-   their sides) and faces the centroid of the palm's inner face (the palm points of
-   step 5; without this, a wide cone puts pads on the outer faces of links that stand
-   beside the palm, such as the Robotiq 2F-85's spring links). It is on the tip cap
-   when its normal makes less than 60 degrees with the distal link's direction towards
-   the tip point.
+   it (n . v / |v| >= pad_cos = 0.2: a wide cone, so that pads reach round the links'
+   edges, where flexed fingers often touch), faces the palm (n . (p_palm - x) > 0 at
+   the mid-range posture, p_palm the centroid of the palm's surface samples; without
+   this, fingers whose motion towards c includes abduction, such as the little finger,
+   get pads on their sides) and faces the centroid of the palm's inner face (the palm
+   points of step 5; without this, a wide cone puts pads on the outer faces of links
+   that stand beside the palm, such as the Robotiq 2F-85's spring links). It is on the
+   tip cap when its normal makes less than 60 degrees with the distal link's direction
+   towards the tip point.
 5. Optional palm candidates: palm surface points whose normal makes less than 45 degrees
    with the direction from p_palm to c (at the mid-range posture).
 
@@ -287,14 +287,20 @@ def contact_candidates(
     else:  # no palm geometry: the fingers' common base
         palm_centre = np.mean([T_mid[f.links[0], :3, 3] for f in fingers], axis=0)
 
-    # The palm's inner face: palm surface points whose normal is within arccos(palm_cos)
-    # of the direction from the palm's centroid to the grasp centre (step 5's rule).
-    u_in = centre - palm_centre
-    u_in /= max(np.linalg.norm(u_in), 1e-12)
-    inner = [world(b, P[(N @ T_mid[b, :3, :3].T) @ u_in >= palm_cos])
-             for _, b, P, N in pools if b in palm_bodies]
-    inner = [x for x in inner if len(x)]
-    inner_centre = np.concatenate(inner).mean(axis=0) if inner else palm_centre
+    # The palm's inner face (step 5): palm surface points whose normal is within
+    # arccos(palm_cos) of the direction from the palm's centroid to the grasp centre.
+    # Its centroid orients the pads; its points are the optional palm candidates.
+    u = centre - palm_centre
+    u /= max(np.linalg.norm(u), 1e-12)
+    palm_inner = {}
+    for b in palm_bodies:
+        P = np.concatenate([p for _, bb, p, _ in pools if bb == b])
+        N = np.concatenate([n for _, bb, _, n in pools if bb == b])
+        sel = (N @ T_mid[b, :3, :3].T) @ u >= palm_cos
+        if sel.any():
+            palm_inner[b] = (P[sel], N[sel])
+    inner_centre = (np.concatenate([world(b, P) for b, (P, _) in palm_inner.items()]).mean(axis=0)
+                    if palm_inner else palm_centre)
 
     T0 = np.asarray(hand.T_root_body0)
     pts, nrm, body, finger, kind = [], [], [], [], []
@@ -339,15 +345,8 @@ def contact_candidates(
                     labels = ["tip" if tip[i] else "pad" for i in np.flatnonzero(sel)]
                     add(b, P[sel], N[sel], fi, labels)
     if include_palm:
-        if palm_bodies:
-            u = centre - palm_centre
-            u /= max(np.linalg.norm(u), 1e-12)
-            for b in palm_bodies:
-                P = np.concatenate([p for _, bb, p, _ in pools if bb == b])
-                N = np.concatenate([n for _, bb, _, n in pools if bb == b])
-                sel = (N @ T_mid[b, :3, :3].T) @ u >= palm_cos
-                if sel.any():
-                    add(b, P[sel], N[sel], -1, ["palm"] * len(P))
+        for b, (P, N) in palm_inner.items():
+            add(b, P, N, -1, ["palm"] * len(P))
     if not pts:
         raise ValueError(
             f"{geom.source}: no surface of the fingers' distal links faces the closing "
