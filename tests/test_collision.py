@@ -39,6 +39,13 @@ MENAGERIE = [
     "menagerie:robotiq_2f85/2f85",
 ]
 HANDS = ["allegro", "parallel_jaw", *MENAGERIE]
+# The mirrored Menagerie hands: no default was measured on them (they stand in for an
+# unseen hand), and each must get what its right hand gets.
+MENAGERIE_LEFT = [
+    "menagerie:wonik_allegro/left_hand",
+    "menagerie:shadow_hand/left_hand",
+    "menagerie:leap_hand/left_hand",
+]
 
 
 def _needs(spec):
@@ -503,7 +510,7 @@ def _isolated_body_sdf(geom, body, x):
     return np.asarray(hand_sdf(geom, T, x))
 
 
-@pytest.mark.parametrize("spec,mesh", [(h, "bounding") for h in HANDS]
+@pytest.mark.parametrize("spec,mesh", [(h, "bounding") for h in HANDS + MENAGERIE_LEFT]
                          + [(MENAGERIE[1], "hull"), (MENAGERIE[2], "hull")])
 def test_contact_candidates(spec, mesh):
     _needs(spec)
@@ -531,6 +538,27 @@ def test_contact_candidates(spec, mesh):
     palm_centre = Pw[kind == "palm"].mean(axis=0)
     facing = ((palm_centre - Pw) * Nw).sum(axis=1) > 0
     assert facing[kind == "pad"].mean() >= 0.8, f"{spec}: pads facing the palm {facing.mean()}"
+
+
+@pytest.mark.parametrize("left", MENAGERIE_LEFT)
+def test_mirrored_hands_get_the_candidates_of_their_right_hands(left):
+    """Nothing in candidate generation knows which hand it sees: the left Menagerie
+    hands get the same fingers and, finger for finger, as many candidates on the same
+    links as the right hands they mirror (names compared without the Shadow's rh_/lh_
+    prefixes). (Not a point-by-point mirror: the left MJCFs are not exact reflections.)"""
+    right = left.replace("left_hand", "right_hand")
+    _needs(left)
+
+    def per_finger(spec):
+        c = _cands(spec)
+        strip = lambda s: s[3:] if s[:3] in ("rh_", "lh_") else s  # noqa: E731
+        out = {}
+        for f, name in enumerate(c.finger_names):
+            links = [strip(c.body_names[b]) for b, ff in zip(c.body, c.finger) if ff == f]
+            out[strip(name)] = sorted((lk, links.count(lk)) for lk in set(links))
+        return out
+
+    assert per_finger(left) == per_finger(right)
 
 
 def test_a_wider_pad_cone_reaches_round_the_links():
