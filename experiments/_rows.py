@@ -17,7 +17,12 @@ if os.path.isdir(_MENAGERIE):
 HANDS = {"allegro": "menagerie:wonik_allegro/right_hand",
          "shadow": "menagerie:shadow_hand/right_hand",
          "leap": "menagerie:leap_hand/right_hand",
-         "robotiq": "menagerie:robotiq_2f85/2f85"}
+         "robotiq": "menagerie:robotiq_2f85/2f85",
+         # The mirrored Menagerie hands: no setting was ever measured on them, so they
+         # stand in for an unseen hand.
+         "allegro_left": "menagerie:wonik_allegro/left_hand",
+         "shadow_left": "menagerie:shadow_hand/left_hand",
+         "leap_left": "menagerie:leap_hand/left_hand"}
 OBJS = {"mustard": "ycb_006_mustard_bottle.obj", "can": "ycb_005_tomato_soup_can.obj",
         "random_000": "pb_random_000.obj", "cracker": "ycb_003_cracker_box.obj",
         "mug": "pb_mug.obj", "duck": "pb_duck.obj", "sphere": "pb_sphere_6cm.obj",
@@ -86,7 +91,7 @@ def run_grid(pairs, seeds, key: str, arms, num: int, overrides, out: str) -> lis
     fields): one row each, printed as it finishes; then the pooled summary per arm and
     the rows written to ``out``."""
     rows = []
-    print(f"{'hand':8} {'object':11} {'seed':>4} {key:>5} {'ok':>4} {'held raw':>9} "
+    print(f"{'hand':12} {'object':11} {'seed':>4} {key:>5} {'ok':>4} {'held raw':>9} "
           f"{'held|ok':>8} {'links':>5} {'synth s':>8} {'PCA1':>5} {'H bits':>6}", flush=True)
     for pair in pairs:
         h, o = pair.split(":")
@@ -97,7 +102,7 @@ def run_grid(pairs, seeds, key: str, arms, num: int, overrides, out: str) -> lis
                 r = summary(gs, t_syn, res["problem"].hand)
                 r.update(hand=h, object=o, seed=seed, num=num, **{key: arm})
                 rows.append(r)
-                print(f"{h:8} {o:11} {seed:4} {str(arm):>5} {r['status_ok']:4} "
+                print(f"{h:12} {o:11} {seed:4} {str(arm):>5} {r['status_ok']:4} "
                       f"{100 * r['held_raw']:8.1f}% {100 * r['held_ok']:7.1f}% "
                       f"{r['links']:5.0f} {r['synth_s']:8.0f} {r['pca1']:5.2f} "
                       f"{r['entropy_bits']:6.2f}", flush=True)
