@@ -399,6 +399,22 @@ def test_mujoco_and_mjx_agree_on_50_grasps():
         c.extras["valid/status"] == "pregrasp_penetration",
         x.extras["valid/status"] == "pregrasp_penetration",
     )
+    # The program's Cholesky factorizations and triangular solves are plain XLA, not
+    # jaxlib's batched LAPACK calls that deadlocked a mesh-hand run (jaxgrasp/_xla_linalg).
+    from jaxgrasp._xla_linalg import lapack_calls
+    from jaxgrasp.validate import _mjx
+
+    assert x.meta["validation"]["mjx"]["options"]["linalg"] == "xla"
+    (compiled, _), = [v for k, v in _mjx._CACHE.items() if k[-2] == 10]
+    assert lapack_calls(compiled.as_text()) == []
+
+
+def test_mjx_options_are_checked():
+    gs = jaw_grasps([0.035], [0.02], [0.01])
+    with pytest.raises(ValueError, match="unknown MJX option.*'iteration'"):
+        validate_grasps(gs, backend="mjx", mjx_options=dict(iteration=5))
+    with pytest.raises(ValueError, match="linalg='cuda'.*'xla', 'lapack'"):
+        validate_grasps(gs, backend="mjx", mjx_options=dict(linalg="cuda"))
 
 
 def test_interrupted_validation_resumes_from_its_checkpoint(tmp_path, monkeypatch):

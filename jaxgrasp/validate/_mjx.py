@@ -33,19 +33,39 @@ environments (+31% env-steps vs sharing it, one compiled step instead of two).
 
 from __future__ import annotations
 
+import contextlib
 import resource
 import time
 from typing import Any
 
 import numpy as np
 
+from .._xla_linalg import plain_xla_linalg
 from ._mujoco import contact_report
 from ._protocol import DIRECTIONS, Plan, rotation_deg
 from ._scene import DIVERGED_DISTANCE, Scene
 
 __all__ = ["run_mjx", "MJX_DEFAULTS"]
 
-MJX_DEFAULTS = dict(iterations=30, ls_iterations=20, solver="newton")
+#: ``linalg``: "xla" lowers MJX's Cholesky factorizations and triangular solves as plain
+#: XLA loops (`jaxgrasp._xla_linalg`); "lapack" keeps jaxlib's batched LAPACK calls,
+#: which can deadlock the CPU thread pool with jaxlib 0.10 (measured; kept for that
+#: comparison in experiments/xla_linalg.py).
+MJX_DEFAULTS = dict(iterations=30, ls_iterations=20, solver="newton", linalg="xla")
+_CHOICES = dict(solver=("newton", "cg"), linalg=("xla", "lapack"))
+
+
+def _check_options(options: dict) -> dict:
+    unknown = sorted(set(options) - set(MJX_DEFAULTS))
+    if unknown:
+        raise ValueError(
+            f"unknown MJX option(s) {unknown}; the options are {sorted(MJX_DEFAULTS)}"
+        )
+    out = {**MJX_DEFAULTS, **options}
+    for k, allowed in _CHOICES.items():
+        if out[k] not in allowed:
+            raise ValueError(f"MJX option {k}={out[k]!r}: use one of {allowed}")
+    return out
 
 _CACHE: dict[Any, Any] = {}
 
@@ -130,7 +150,12 @@ def _build(scene: Scene, B: int, options: dict):
     ]
     t0 = time.perf_counter()
     # MJX relies on implicit rank promotion; allow it whatever the caller configured.
-    with jax.numpy_rank_promotion("allow"):
+    # Its Cholesky factorizations and triangular solves are lowered as plain XLA: the
+    # batched LAPACK calls of jaxlib 0.10 can deadlock the CPU thread pool (see
+    # jaxgrasp/_xla_linalg.py; measured: this program hung 3/3 on Allegro + a mesh).
+    xla = options["linalg"] == "xla"
+    linalg = plain_xla_linalg() if xla else contextlib.nullcontext()
+    with jax.numpy_rank_promotion("allow"), linalg:
         compiled = fn.lower(*args).compile()
     info = dict(
         compile_s=time.perf_counter() - t0,
@@ -186,7 +211,7 @@ def run_mjx(
     """Run the protocol for all grasps of ``plan`` on MJX; returns stacked labels."""
     import mujoco
 
-    options = {**MJX_DEFAULTS, **(options or {})}
+    options = _check_options(options or {})
     p = scene.protocol
     m = scene.model
     N = plan.qpos0.shape[0]
