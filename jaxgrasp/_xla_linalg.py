@@ -6,19 +6,21 @@ batch over XLA's intra-op thread pool and blocking the pool thread that runs the
 until the pieces are done (``jax::ParallelBatchMap``). When XLA runs two such calls at
 once, every pool thread can block waiting for pieces queued behind itself, and the
 program hangs for ever. Measured here (2 cores, jax/jaxlib 0.10.2): the MJX validation
-program of the Menagerie Allegro hand on a mesh object (16 grasps x 6 directions, the
-Newton solver's batched Cholesky factorization) hung 3 runs out of 3, both XLA threads
+program of the built-in Allegro hand on the YCB soup can (16 grasps x 6 directions, the
+Newton solver's batched Cholesky factorization) hung 4 runs out of 4, both XLA threads
 parked in ``lapack_spotrf_ffi`` -> ``ParallelBatchMap`` -> ``BlockingCounter::Wait``
 (``python -X faulthandler`` + ``gdb``); ``--xla_cpu_multi_thread_eigen=false`` did not
-help.
+help. The same program with 2 grasps (12 environments) ran to the end.
 
 `plain_xla_linalg` lowers ``cholesky`` with a column loop written here (left-looking,
-each step one batched matrix-vector product: elementwise over the batch, which is what
-many small matrices want) and ``triangular_solve`` with JAX's platform-independent rule
+one batched matrix-vector product per column; a fully unrolled one was up to 1.9x
+faster at batch 384 but took 6-14 s to compile per call site) and ``triangular_solve`` with JAX's platform-independent rule
 (the StableHLO op, which XLA's CPU compiler expands into ordinary loops). No custom
-call, no nested parallelism. Measured on 96 SPD 22 x 22 float32 matrices (MJX's Newton Hessian
-of Allegro + a free object is 22 x 22): factor and solve 0.70 ms with LAPACK; XLA's own
-``cholesky`` expansion 8.8 ms, the loop here <LOOP> ms (experiments/xla_linalg.py).
+call, no nested parallelism. Cost (experiments/xla_linalg.py, cho_factor + cho_solve of
+96 SPD 22 x 22 float32 matrices, 2 cores, two runs): LAPACK 0.54-0.72 ms, XLA's own
+``cholesky`` expansion 7.1-7.2 ms, the loop here 0.90-1.08 ms; inside MJX it is lost in
+the rest of the step (one vmapped ``mjx.step`` of 96 Allegro environments: 4.64 s with
+LAPACK, 4.66 s with the loop).
 
 The swap touches JAX's lowering table (a private structure) only while a program is
 being lowered, under a lock, and undoes it afterwards; with a JAX that lacks that table

@@ -415,6 +415,24 @@ def test_mjx_options_are_checked():
         validate_grasps(gs, backend="mjx", mjx_options=dict(iteration=5))
     with pytest.raises(ValueError, match="linalg='cuda'.*'xla', 'lapack'"):
         validate_grasps(gs, backend="mjx", mjx_options=dict(linalg="cuda"))
+    with pytest.raises(ValueError, match="batch_size must be a positive integer"):
+        validate_grasps(gs, backend="mjx", batch_size=0)
+
+
+@pytest.mark.slow
+def test_mjx_chunks_are_small_on_a_cpu_and_padding_keeps_the_labels():
+    """Default chunk: 2 grasps on a CPU; 3 grasps run as two chunks (the second padded)
+    and get C MuJoCo's labels."""
+    import jax
+
+    from jaxgrasp.validate import MJX_CHUNK_ACCELERATOR, MJX_CHUNK_CPU
+
+    gs = agreement_set(50).select(np.arange(3))
+    x = validate_grasps(gs, backend="mjx")
+    want = MJX_CHUNK_CPU if jax.default_backend() == "cpu" else MJX_CHUNK_ACCELERATOR
+    assert x.meta["validation"]["mjx"]["chunk"] == min(want, 3)
+    c = validate_grasps(gs, backend="mujoco", workers=1)
+    np.testing.assert_array_equal(x.extras["valid/success"], c.extras["valid/success"])
 
 
 def test_interrupted_validation_resumes_from_its_checkpoint(tmp_path, monkeypatch):

@@ -95,10 +95,27 @@ __all__ = [
     "SETTLE_SPEED",
     "SETTLE_TIME",
     "CheckpointMismatch",
+    "MJX_CHUNK_CPU",
+    "MJX_CHUNK_ACCELERATOR",
 ]
 
 BACKENDS = ("mujoco", "mjx")
 _CHUNK_C = 64  # C-backend grasps between checkpoints
+
+#: MJX grasps per jitted chunk on a CPU. Measured on 2 cores (experiments/xla_linalg.py,
+#: built-in Allegro on the YCB soup can): a chunk of 2 grasps ran 92 s per grasp (184 s),
+#: one of 16 had not finished after 3,000 s (> 185 s per grasp): every environment of a
+#: vmapped chunk runs as many solver iterations as the slowest one, and a CPU does not
+#: amortize width. Small chunks also report progress every few minutes.
+MJX_CHUNK_CPU = 2
+#: MJX grasps per chunk on a GPU/TPU, where width is what the device is for.
+MJX_CHUNK_ACCELERATOR = 16
+
+
+def _default_mjx_chunk() -> int:
+    import jax
+
+    return MJX_CHUNK_CPU if jax.default_backend() == "cpu" else MJX_CHUNK_ACCELERATOR
 
 
 class _Progress:
@@ -136,7 +153,7 @@ def validate_grasps(
     share_closing: bool = True,
     stop_at_first_failure: bool = False,
     settle_exit: bool = False,
-    batch_size: int = 16,
+    batch_size: int | None = None,
     progress: bool | Callable[[int, int], None] | None = None,
     protocol: Protocol = PROTOCOL,
     mjx_options: dict | None = None,
@@ -161,6 +178,9 @@ def validate_grasps(
             displacement and rotation limits, instead of running the full 2 s. About
             1.5-2x faster; ``valid/settled_s`` records when each direction stopped.
         batch_size: MJX chunk size (grasps per jitted call; x 6 environments).
+            Default `MJX_CHUNK_CPU` (2) on a CPU, `MJX_CHUNK_ACCELERATOR` (16) on a
+            GPU/TPU: under vmap every environment runs the Newton iterations of the
+            slowest, and a CPU gains nothing from wider batches (see `MJX_CHUNK_CPU`).
         progress: ``True`` for a text bar on stderr, or ``fn(done, total)``.
         protocol: protocol constants.
         mjx_options: MJX solver settings (see `jaxgrasp.validate._mjx.MJX_DEFAULTS`).
@@ -190,6 +210,8 @@ def validate_grasps(
         )
     if not isinstance(gs, GraspSet):
         raise TypeError(f"validate_grasps takes a GraspSet, got {type(gs).__name__}")
+    if batch_size is not None and (int(batch_size) != batch_size or batch_size < 1):
+        raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
     N = len(gs)
     for name in ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos", "obj_pose"):
         rows = np.flatnonzero(~np.all(np.isfinite(getattr(gs, name)), axis=-1))
@@ -248,6 +270,8 @@ def validate_grasps(
             )
         subs.extend(s for s in scene.substitutions if s not in subs)
         # Chunks: progress is checkpointed after each one (and MJX compiles one shape).
+        if batch_size is None:
+            batch_size = _default_mjx_chunk()
         step = _CHUNK_C if backend == "mujoco" else 4 * batch_size
         for lo in range(0, len(idx), step):
             cidx = idx[lo: lo + step]

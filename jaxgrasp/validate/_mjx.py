@@ -25,10 +25,20 @@ Menagerie Allegro + soup-can scene (21 pairs, 76 contacts, 326 constraint rows) 
 201-205 ms for 6 environments, ``mjx.collision`` 9-11 ms of it, and the cost per
 environment stays flat with the batch (48 environments: 31-44 ms each, two runs), so
 larger chunks do not amortize it on a CPU (experiments/mjx_cost.py).
-Chunks default to 16 grasps (96 environments): one chunk of 45 grasps (270
-environments) ran far slower than five chunks of 10 on this CPU, not yet explained.
+Chunks default to 2 grasps on a CPU and 16 on an accelerator (`validate_grasps`,
+`MJX_CHUNK_CPU`): on 2 cores one chunk of 45 grasps (270 environments) ran far slower
+than five chunks of 10, and one of 16 more than twice as long per grasp as one of 2:
+under vmap every environment runs the solver iterations of the slowest.
 One `mjx.step` call site: the closing phase runs in each of the 6 direction
 environments (+31% env-steps vs sharing it, one compiled step instead of two).
+
+Linear algebra (``linalg="xla"``, the default): MJX's Cholesky factorizations (the
+Newton solver's Hessian, the mass matrix) and triangular solves are lowered as plain
+XLA (`jaxgrasp._xla_linalg`). With jaxlib 0.10's batched LAPACK calls the 16-grasp
+chunk of the Allegro + soup-can program hung 4 runs out of 4 (every XLA thread waiting
+inside ``lapack_spotrf_ffi``); the 2-grasp chunk did not. The swap costs nothing
+measurable: one vmapped ``mjx.step`` of the Menagerie Allegro + soup can, 96
+environments, 4.64 s with LAPACK, 4.66 s plain (experiments/xla_linalg.py).
 """
 
 from __future__ import annotations
