@@ -1,6 +1,6 @@
 """Validation throughput: MuJoCo C vs MJX on a CPU, side by side (issue 5).
 
-    python experiments/bench_validation.py [--n 48] [--n-mjx 16] [--workers 2] [--quick]
+    python experiments/bench_validation.py [--n 48] [--n-mjx 4] [--workers 2] [--quick]
 
 Measures, for the built-in Allegro hand on a shared YCB mesh (tomato soup can), grasps
 made by closing the fingers until contact at a grid of object poses (a mix of successes
@@ -92,7 +92,9 @@ def _mjx_child(hand: str, n: int, obj: str) -> None:
             squeeze_qpos=z,
         )
     t0 = time.perf_counter()
-    v = validate_grasps(gs, backend="mjx", batch_size=max(n, 1))
+    # n > 0: the default chunk (validate.MJX_CHUNK_CPU on a CPU); n = 0: one grasp,
+    # compile time and memory only.
+    v = validate_grasps(gs, backend="mjx", batch_size=None if n > 0 else 1)
     wall = time.perf_counter() - t0
     info = dict(v.meta["validation"]["mjx"])
     info.update(
@@ -167,7 +169,8 @@ def solver_study(gs, workers: int) -> list[dict]:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=48, help="grasps for the C backend")
-    ap.add_argument("--n-mjx", type=int, default=16, help="grasps for MJX (one chunk)")
+    ap.add_argument("--n-mjx", type=int, default=4,
+                    help="grasps for MJX (default chunks; ~90 s per grasp on 2 cores)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="skip the Menagerie compiles")
     ap.add_argument("--skip-mjx", action="store_true", help="C backend only")

@@ -106,6 +106,38 @@ def test_mjx_substitutes_geoms_it_cannot_collide():
         assert any("CAPSULE" in x for x in s.substitutions)
 
 
+def _hull_vertices(model, geoms):
+    """Vertices of MuJoCo's convex hull (what MJX collides) of each mesh geom."""
+    out = {}
+    for g in geoms:
+        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+            mid = model.geom_dataid[g]
+            out[model.mesh(mid).name] = int(model.mesh_graph[model.mesh_graphadr[mid]])
+    return out
+
+
+def test_mjx_scene_caps_the_hulls_of_hand_collision_meshes():
+    """Menagerie Shadow's fingertip meshes have ~1,100-vertex hulls, which MJX compiled
+    for more than 12 minutes; MJX scenes cap every hand collision hull at
+    MJX_MAX_HULL_VERTICES (MuJoCo's maxhullvert), C scenes keep the full hulls."""
+    from jaxgrasp.validate._scene import MJX_MAX_HULL_VERTICES as cap
+
+    hand, obj = "menagerie:shadow_hand/right_hand", "sphere:0.03"
+    c = build_scene(hand, obj)
+    x = build_scene(hand, obj, for_mjx=True)
+    full = _hull_vertices(c.model, c.hand_geoms)
+    capped = _hull_vertices(x.model, x.hand_geoms)
+    assert set(full) == set(capped) and len(full) >= 3
+    assert max(full.values()) > 1000
+    assert all(capped[n] == min(full[n], cap) for n in full), (full, capped)
+    (note,) = [t for t in x.substitutions if "hand mesh hulls" in t]
+    assert "f_distal_pst" in note and "th_distal_pst" in note
+    assert not any("hand mesh hulls" in t for t in c.substitutions)
+    # A hand whose collision geoms are all primitives is left alone.
+    a = build_scene("allegro", obj, for_mjx=True)
+    assert not any("hand mesh hulls" in t for t in a.substitutions)
+
+
 @pytest.mark.skipif(not HAVE_CAN, reason="shared objects not available")
 def test_c_scene_simplifies_the_object_hull_within_its_tolerance():
     """C scenes collide a mesh object through its hull simplified within

@@ -53,7 +53,10 @@ Deviations from DexGraspBench (measured in experiments/bench_validation.py and t
   MuJoCo's convex collision cost grows with them (soup can 709 -> 132 vertices, ~20%
   faster); 95-98% of synthesized grasps keep their label, about as many as keep it
   when the object is shifted by 0.5 mm. MJX scenes keep at most 64 hull vertices
-  (farthest-point subset).
+  (farthest-point subset), and cap the hulls of the hand's collision meshes at 64
+  vertices too (MuJoCo's ``maxhullvert``; Menagerie Shadow's fingertip hulls have
+  ~1,100, whose MJX program compiled for more than 12 minutes; 64 leave every full-hull
+  vertex within 1.2 mm of the capped hull, 0.2 mm on average).
 """
 
 from __future__ import annotations

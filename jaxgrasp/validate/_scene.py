@@ -18,7 +18,9 @@ parameter mixing returns exactly the override.
 For the MJX backend (``for_mjx=True``) every geom's contype/conaffinity is cleared and
 each (hand collision geom, object geom) pair becomes an explicit ``<pair>`` with the same
 parameters: no hand-hand contacts, no broadphase over pairs that cannot matter. Geom types
-MJX cannot collide with the object are substituted (see `_MJX_SUBSTITUTE`).
+MJX cannot collide with the object are substituted (see `_MJX_SUBSTITUTE`), and the
+convex hulls of the hand's collision meshes are capped at `MJX_MAX_HULL_VERTICES`, like
+the object's pieces (recorded in ``substitutions``).
 """
 
 from __future__ import annotations
@@ -188,6 +190,19 @@ def build_scene(
     for i, g in enumerate(hand_spec.geoms):  # contact pairs need names
         if not g.name:
             g.name = f"geom{i}"
+    capped_meshes = set()
+    if for_mjx:
+        # MJX's convex collision cost (compile and run) grows with hull size, as for the
+        # object below: Menagerie Shadow's fingertip meshes have hulls of ~1,100
+        # vertices. Cap every hand collision mesh's hull with MuJoCo's own qhull limit.
+        meshes = {m.name: m for m in hand_spec.meshes}
+        for g in hand_spec.geoms:
+            if g.type != mujoco.mjtGeom.mjGEOM_MESH or not _is_collision_geom(g):
+                continue
+            mesh = meshes.get(g.meshname)
+            if mesh is not None and not 0 < mesh.maxhullvert <= MJX_MAX_HULL_VERTICES:
+                mesh.maxhullvert = MJX_MAX_HULL_VERTICES
+                capped_meshes.add(HAND_PREFIX + mesh.name)
     if any(j.type == mujoco.mjtJoint.mjJNT_FREE for j in hand_spec.joints):
         raise HandSpecError(f"{path!r}: the hand MJCF already has a free joint")
 
@@ -367,6 +382,16 @@ def build_scene(
         raise ValueError(
             f"could not compile the validation scene for {hand!r} + {obj!r}: {e}"
         ) from None
+    if for_mjx:
+        big = sorted(
+            n for n in capped_meshes
+            if model.mesh_vertnum[model.mesh(n).id] > MJX_MAX_HULL_VERTICES
+        )
+        if big:
+            substitutions.append(
+                f"hand mesh hulls capped at {MJX_MAX_HULL_VERTICES} vertices: "
+                + ", ".join(n.removeprefix(HAND_PREFIX) for n in big)
+            )
     return _index(
         model,
         spec,
