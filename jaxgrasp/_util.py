@@ -56,3 +56,28 @@ def atomic_open(path: str, mode: str = "wb") -> Iterator[IO[Any]]:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+_MJX_NOISE = ("Failed to import warp:", "Failed to import mujoco_warp:")
+
+
+def import_mjx() -> Any:
+    """``mujoco.mjx``, imported without the two "Failed to import warp" lines.
+
+    mujoco's ``mjx`` package prints them (with ``print``, to stdout) whenever the optional
+    NVIDIA Warp backend is not installed. jaxgrasp never uses that backend, and the lines
+    read like an error in a user's terminal or notebook. Anything else the import prints
+    is passed through.
+    """
+    import io
+    import sys
+
+    if "mujoco.mjx" in sys.modules:
+        return sys.modules["mujoco.mjx"]
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        from mujoco import mjx
+    for line in buf.getvalue().splitlines(keepends=True):
+        if not line.startswith(_MJX_NOISE):
+            sys.stdout.write(line)
+    return mjx

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 
 import mujoco
 import numpy as np
@@ -561,3 +563,24 @@ def test_cli_validates_files_and_folders(tmp_path, capsys):
     assert cli_main(["validate", str(src / "caged.npz"), str(src / "open.npz"), "--out",
                      str(out / "caged.npz"), "--quiet"]) == 2
     assert "--out is a folder" in capsys.readouterr().err
+
+
+def test_mjx_is_imported_without_the_warp_lines():
+    """mujoco.mjx prints "Failed to import warp: ..." to stdout when the optional Warp
+    backend is missing; jaxgrasp's import hides exactly those lines, keeps the rest."""
+    probe = (
+        "import sys\n"
+        "print('before')\n"
+        "from jaxgrasp._util import import_mjx\n"
+        "mjx = import_mjx()\n"
+        "assert mjx is sys.modules['mujoco.mjx'] and hasattr(mjx, 'put_model')\n"
+        "assert import_mjx() is mjx\n"
+        "print('after')\n"
+    )
+    raw = subprocess.run([sys.executable, "-c", "from mujoco import mjx"],
+                         capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         check=True)
+    # Where Warp is not installed (as here) the plain import prints the lines, so this
+    # fails without the filter; where it is, it checks that nothing else is lost.
+    assert out.stdout.splitlines() == ["before", "after"], (out.stdout, raw.stdout)

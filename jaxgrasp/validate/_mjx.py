@@ -81,9 +81,9 @@ _CACHE: dict[Any, Any] = {}
 
 
 def _mjx():
-    from mujoco import mjx
+    from .._util import import_mjx
 
-    return mjx
+    return import_mjx()
 
 
 def _build(scene: Scene, B: int, options: dict):

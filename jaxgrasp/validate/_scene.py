@@ -105,6 +105,9 @@ def _is_collision_geom(g) -> bool:
 
 
 def _mjx_supported(t1: int, t2: int) -> bool:
+    from .._util import import_mjx
+
+    import_mjx()  # quietly, before the submodule import below runs mjx's __init__
     from mujoco.mjx._src import collision_driver  # the table put_model checks against
 
     a, b = sorted((int(t1), int(t2)))
