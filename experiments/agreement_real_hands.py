@@ -13,12 +13,17 @@ to the hands users bring: from each file (written with ``--keep-all``, so every 
 carries its C labels) it takes ``--n`` status-ok grasps, half that held in C and half
 that failed (the first ones in file order), and validates them again with the C backend
 at noslip_iterations 2 (DexGraspBench) and 0 (what MJX can do), and with the MJX backend
-at its defaults. It prints, per file, the grasp labels of each backend, the share of
-grasp and per-direction labels that agree, and each run's time, and writes
-experiments/results/agreement_real_hands.json.
+at its defaults. As a sensitivity check it also runs the C backend (noslip 0) with two
+of MuJoCo's collision flags turned off, ``multiccd`` (several contacts per convex pair,
+on by default) and ``nativeccd``: if C's own verdicts move when only the contact
+generation changes, a disagreement with MJX (which generates contacts its own way) is a
+property of those grasps, not a bug of either backend. It prints, per file, the grasp
+labels of each arm and its time, then the share of grasp and per-direction labels that
+agree for each pair of arms, and writes experiments/results/agreement_real_hands.json.
 
-MJX on a CPU costs about 1.5-2 min per grasp after a 1-1.5 min compile, so keep ``--n``
-small.
+MJX on a CPU costs minutes per grasp (Menagerie Allegro on the cracker box: 6 grasps in
+31 min, next to another MJX run), so keep ``--n`` small; ``--skip-mjx`` runs the C arms
+only (seconds).
 """
 
 from __future__ import annotations
@@ -41,7 +46,33 @@ ARMS = (
     ("C noslip 0", dict(noslip_iterations=0)),
     ("MJX", dict(backend="mjx")),
 )
-PAIRS = (("C noslip 2", "MJX"), ("C noslip 0", "MJX"), ("C noslip 2", "C noslip 0"))
+C_FLAGS = (("C no multiccd", "mjDSBL_MULTICCD"), ("C no nativeccd", "mjDSBL_NATIVECCD"))
+PAIRS = (
+    ("C noslip 2", "MJX"),
+    ("C noslip 0", "MJX"),
+    ("C noslip 2", "C noslip 0"),
+    ("C noslip 0", "C no multiccd"),
+    ("C noslip 0", "C no nativeccd"),
+    ("C no multiccd", "MJX"),
+)
+
+
+def _c_with_flag(g, flag: str) -> dict:
+    """C backend (noslip 0) labels of ``g`` with one MuJoCo disable flag set."""
+    import mujoco
+
+    from jaxgrasp.validate import PROTOCOL, make_plan
+    from jaxgrasp.validate import _stack, _verdict
+    from jaxgrasp.validate._mujoco import run_mujoco
+    from jaxgrasp.validate._scene import build_scene
+
+    scene = build_scene(g.hand, str(g.obj_path[0]), float(g.obj_scale[0]),
+                        noslip_iterations=0)
+    scene.model.opt.disableflags |= int(getattr(mujoco.mjtDisableBit, flag))
+    plan = make_plan(scene, g.pregrasp_qpos, g.grasp_qpos, g.squeeze_qpos, g.obj_pose)
+    labels = _stack(run_mujoco(scene, plan))
+    _verdict(labels, PROTOCOL)
+    return {f"valid/{k}": v for k, v in labels.items()}
 
 
 def _mixed(gs, n: int) -> np.ndarray:
@@ -63,6 +94,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("files", nargs="+")
     ap.add_argument("--n", type=int, default=6, help="grasps per file (half held in C)")
+    ap.add_argument("--skip-mjx", action="store_true", help="the C arms only")
     ap.add_argument(
         "--out", default=os.path.join(HERE, "results", "agreement_real_hands.json")
     )
@@ -73,15 +105,18 @@ def main() -> None:
         sel = _mixed(gs, a.n)
         g = gs.select(sel)
         labels, times = {}, {}
-        for name, kw in ARMS:
+        arms = [(name, lambda kw=kw: validate_grasps(g, **kw).extras)
+                for name, kw in ARMS if not (a.skip_mjx and name == "MJX")]
+        arms += [(name, lambda flag=flag: _c_with_flag(g, flag))
+                 for name, flag in C_FLAGS]
+        for name, run in arms:
             t0 = time.perf_counter()
-            v = validate_grasps(g, **kw)
+            labels[name] = run()
             times[name] = time.perf_counter() - t0
-            labels[name] = v.extras
-            held = v.extras["valid/success"].astype(int).tolist()
+            held = labels[name]["valid/success"].astype(int).tolist()
             dt = times[name]
             base = os.path.basename(f)
-            print(f"{base}  {name:11s} {dt:7.1f} s  held {held}", flush=True)
+            print(f"{base}  {name:14s} {dt:7.1f} s  held {held}", flush=True)
 
         def per_arm(key, cast=float):
             return {k: np.asarray(labels[k][key]).astype(cast).tolist() for k in labels}
@@ -92,6 +127,8 @@ def main() -> None:
                    displacement=per_arm("valid/displacement"),
                    rotation_deg=per_arm("valid/rotation_deg"))
         for x, y in PAIRS:
+            if x not in labels or y not in labels:
+                continue
             lx, ly = labels[x], labels[y]
             row[f"{x} vs {y}"] = dict(
                 grasps=float(np.mean(lx["valid/success"] == ly["valid/success"])),
@@ -101,16 +138,15 @@ def main() -> None:
         rows.append(row)
 
     print()
-    heads = [f"{x} vs {y}" for x, y in PAIRS]
-    print(f"{'file':28s} {'hand':36s} {'n':>3s}  " + "  ".join(heads))
+    print("agreement: grasp labels / per-direction labels")
     for r in rows:
-        cells = "  ".join(
-            f"{r[h]['grasps']:.2f} / {r[h]['directions']:.2f}".rjust(len(h))
-            for h in heads
-        )
-        name = os.path.basename(r["file"])
-        print(f"{name:28s} {r['hand']:36s} {len(r['indices']):3d}  {cells}")
-    print("cells: grasp-label agreement / per-direction agreement")
+        n = len(r["indices"])
+        print(f"{os.path.basename(r['file'])} ({r['hand']}, {n} grasps)")
+        for x, y in PAIRS:
+            c = r.get(f"{x} vs {y}")
+            if c:
+                pair = f"{x} vs {y}"
+                print(f"  {pair:32s} {c['grasps']:.2f} / {c['directions']:.2f}")
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     from jaxgrasp.io import atomic_write_bytes
 
