@@ -157,6 +157,10 @@ class GraspProblem:
     contact_model: str = field(default="point_friction", metadata=dict(static=True))
     cand_finger: tuple[int, ...] = field(default=(), metadata=dict(static=True))
     com: jax.Array | None = None  # (3,) object centre of mass, for the ``hold`` term
+    # Free-space curves of an underactuated hand's passive joints
+    # (`jaxgrasp.mechanism.Mechanism`; None for a fully actuated hand): synthesis keeps
+    # its postures on them.
+    mechanism: Any = None
 
     def jit_view(self) -> "GraspProblem":
         """This problem with the object's file metadata stripped (`ObjectModel.jit_view`):

@@ -17,7 +17,11 @@ Choices (documented defaults; nothing is tuned per hand or per object):
   object's thin side (``init_pool``, `least_width_across`): the hand must span what it
   closes over; each is rolled so that the hand's grip axis lies across that least width
   (``init_roll``, `grip_axis`).
-* Joint limits by projection (`optax.projections.projection_box`).
+* Joint limits by projection (`optax.projections.projection_box`). An underactuated
+  hand's passive joints (no servo drives them, e.g. the Robotiq 2F-85's linkage) are
+  projected onto the free-space motion MuJoCo gives them (`jaxgrasp.mechanism`), in
+  the energy (so gradients reach the actuated joints through it) and after every
+  step; pre-grasp and squeeze move along that motion too.
 * Two phases in one compiled block: the search (``steps``, contact switching, the main
   weights), then a polish (``polish_steps`` without switching, a fresh Adam at smaller
   steps, penetration weighted 10x up, force closure kept), because the force-closure
@@ -75,6 +79,7 @@ from .energy import (
     energy_terms,
     total_energy,
 )
+from . import mechanism as _mechanism
 from .hand import HandModel, load_hand, servo_stiffness
 from .kinematics import forward_kinematics, point_jacobians_at
 
@@ -413,6 +418,7 @@ def build_problem(
         cand_finger=tuple(int(f) if f >= 0 else -2 - int(b) for f, b in zip(cands.finger, cands.body)),
         com=(jnp.asarray(center_of_mass(obj)) if max(config.weights.hold, config.polish_weights.hold) > 0
              else None),
+        mechanism=_mechanism.free_motion(hand),
     )
     return problem, approach_frame(problem)
 
@@ -607,6 +613,9 @@ def initialize(
     hand = problem.hand
     q = info["q_canonical"][None] + rng.uniform(-1, 1, (num, hand.n_joints)) * config.init_joint_jitter
     q = np.clip(q, np.asarray(hand.joint_lower), np.asarray(hand.joint_upper))
+    if problem.mechanism is not None:  # an underactuated hand's passive joints
+        with jax.enable_x64(True):
+            q = np.asarray(_mechanism.project(problem.mechanism, jnp.asarray(q)))
     slots = np.asarray(problem.contact_slots)
     counts = np.asarray(problem.contact_counts)
     pick = (rng.random((num, len(counts))) * counts[None]).astype(np.int32)
@@ -725,8 +734,12 @@ def _run_block(problem, state: GraspBatch, opt_state, key, step0, n_active, phas
     weights = phase["weights"]
 
     def loss(params, R, idx):
-        E, terms = _energy(problem, config, weights, params["t"], R, params["w"],
-                           params["q"], idx)
+        # An underactuated hand's passive joints follow their free-space curves
+        # (`jaxgrasp.mechanism`; the identity for other hands): the gradient reaches
+        # the actuated joints through them.
+        q = _mechanism.project(problem.mechanism, params["q"])
+        E, terms = _energy(problem, config, weights, params["t"], R, params["w"], q,
+                           idx)
         return jnp.sum(E), (E, terms)
 
     def switch(E, terms, state, w, key, kk):
@@ -773,6 +786,7 @@ def _run_block(problem, state: GraspBatch, opt_state, key, step0, n_active, phas
                   for i, name in enumerate(("t", "w", "q"))}
         R = state.R @ lie.so3_exp(params["w"])
         q = optax.projections.projection_box(params["q"], lower[None], upper[None])
+        q = _mechanism.project(problem.mechanism, q)
         return (GraspBatch(params["t"], R, q, idx), opt_state, key), jnp.mean(E_best)
 
     def maybe_step(carry, kk):
@@ -974,13 +988,26 @@ def _pregrasp_and_squeeze(problem, state, x, n_in, config):
     # One batched call (bodies are data): a per-grasp contact_jacobians with static
     # bodies re-traced for every new contact assignment (3 s per 64 grasps).
     J_all = np.asarray(_jit_point_jacobians_at(hand, q, bodies, np.asarray(x, q.dtype), T))
+    mech = problem.mechanism
+    if mech is not None:  # underactuated: move along the free-space curves
+        kz = _mechanism.reduced_stiffness(mech, kp)
     for b in range(B):  # small per-grasp linear algebra
         Jl = J_all[b, :, :3, :]  # (K, 3, n)
         A = np.einsum("ki,kin->kn", n_in[b], Jl)  # normal rows: d(normal motion)/dq
-        dq_open = np.linalg.pinv(A) @ (-config.pregrasp_distance * np.ones(K))
-        q_pre[b] = np.clip(q[b] + dq_open, lower, upper)
         tau = np.einsum("kin,ki->n", Jl, f_sq[b])
-        q_sq[b] = np.clip(q[b] + tau / kp, lower, upper)
+        open_rows = -config.pregrasp_distance * np.ones(K)
+        if mech is None:
+            q_pre[b] = np.clip(q[b] + np.linalg.pinv(A) @ open_rows, lower, upper)
+            q_sq[b] = np.clip(q[b] + tau / kp, lower, upper)
+        else:
+            # The same rules in the reduced coordinates z (free joints, actuator
+            # lengths): dq = T dz, generalized forces T^T tau, servo stiffness along z.
+            Tz = _mechanism.tangent(mech, q[b])
+            z = _mechanism.reduced(mech, q[b])
+            dz_open = np.linalg.pinv(A @ Tz) @ open_rows
+            q_pre[b] = np.clip(_mechanism.expand(mech, z + dz_open), lower, upper)
+            q_sq[b] = np.clip(_mechanism.expand(mech, z + (Tz.T @ tau) / kz),
+                              lower, upper)
     return q_pre, q_sq
 
 
@@ -1047,7 +1074,11 @@ def _pregrasp_retreat(problem, T, q, q_pre, config):
         bad = best_pen > tol
         if not bad.any():
             break
-        qs = np.where(bad[:, None], q + s * (q_pre - q), best_q)
+        qs = q + s * (q_pre - q)
+        if problem.mechanism is not None:  # back onto the free-space curves
+            qs = _mechanism.expand(problem.mechanism,
+                                   _mechanism.reduced(problem.mechanism, qs))
+        qs = np.where(bad[:, None], qs, best_q)
         pen, push = measure(np.zeros((B, 3)), qs, push=True)
         consider(np.zeros((B, 3)), qs, pen)
         for r in _RETREATS:

@@ -40,6 +40,9 @@ the two: 31 planned, 57 measured; exact McNemar p = 0.007); Allegro 73.4 -> 76.6
 Shadow 56.0 -> 54.9% (15 vs 11, within noise), LEAP 67.7 -> 70.8%. It costs one more
 free approach per grasp (~12 ms).
 
+An underactuated hand (`jaxgrasp.mechanism`: passive joints no servo drives) takes
+these joint steps along its free-space motion, in its reduced coordinates.
+
 It needs the contact links of each grasp (``contact_body``, written by
 `jaxgrasp.synthesis.synthesize`'s output and the CLI).
 """
@@ -134,7 +137,20 @@ def _closest(scene, dk, bodies, link_geoms, hdof):
             np.asarray(jac).reshape(k, 3, n_dof))
 
 
-def _measured_squeeze(x, n_in, J, kp, mu, force, torsion):
+def _along_curves(mech, kz, q):
+    """tau (n,) -> the joint offset at which an underactuated hand's servos apply tau
+    from q, moving along its free-space curves (`jaxgrasp.mechanism`)."""
+    from .. import mechanism as _mech
+
+    T = _mech.tangent(mech, q)
+
+    def to_dq(tau):
+        return _mech.expand(mech, _mech.reduced(mech, q) + T.T @ tau / kz) - q
+
+    return to_dq
+
+
+def _measured_squeeze(x, n_in, J, kp, mu, force, torsion, to_dq=None):
     """Joint offset (n,) at which the servos apply the most robust internal force on the
     measured contacts (x, n_in (k, 3), hand-point Jacobians J (k, 3, n)) with a mean
     normal force of ``force``, and that force's cone margin t* (-inf: none exists).
@@ -157,7 +173,8 @@ def _measured_squeeze(x, n_in, J, kp, mu, force, torsion):
     with jax.enable_x64(True):  # contact frames (z along n_in), as synthesis builds them
         R = np.asarray(contact.contact_rotations(jnp.asarray(n_in, jnp.float64)))
     fw = np.einsum("kij,kj->ki", R, f[0][:, :3]) * (k * force)  # world forces on the object
-    return np.einsum("kin,ki->n", J, fw) / kp, t
+    tau = np.einsum("kin,ki->n", J, fw)
+    return (tau / kp if to_dq is None else to_dq(tau)), t
 
 
 def servo_squeeze(
@@ -222,6 +239,11 @@ def servo_squeeze(
     if not (mu > 0 and squeeze_force > 0):
         raise ValueError(f"mu and squeeze_force must be positive, got {mu}, {squeeze_force}")
     hand = load_hand(gs.hand)
+    # An underactuated hand moves along its free-space curves (`jaxgrasp.mechanism`):
+    # joint steps are taken in its reduced coordinates z, dq = T dz.
+    from .. import mechanism as _mech
+
+    mech = _mech.free_motion(hand)
     contact_body = np.asarray(gs.extras["contact_body"])
     N = len(gs)
     if contact_body.ndim != 2 or contact_body.shape[0] != N:
@@ -235,11 +257,14 @@ def servo_squeeze(
     gap0 = np.full(N, np.nan)
     margin = np.full(N, np.nan)
     measured = np.zeros(N, bool)
-    if forces == "measured":
-        from ..hand import servo_stiffness
-        from ..synthesis import _TORSION
+    from ..hand import servo_stiffness
+    from ..synthesis import _TORSION
 
-        kp = servo_stiffness(hand)
+    kp = servo_stiffness(hand)
+    kz = _mech.reduced_stiffness(mech, kp) if mech is not None else None
+
+    def step(q, dz):  # q (n,) on the curves, moved by dz along them
+        return _mech.expand(mech, _mech.reduced(mech, q) + dz)
     t0 = time.perf_counter()
     groups: dict[tuple[str, float], list[int]] = {}
     for i, (path, scale) in enumerate(zip(gs.obj_path, gs.obj_scale)):
@@ -277,8 +302,10 @@ def servo_squeeze(
                 if not np.all(np.isfinite(d.qpos[ha])):
                     break
                 if it == iters:  # forces == "measured": at the corrected approach
+                    to_dq = (None if mech is None
+                             else _along_curves(mech, kz, target[7:].copy()))
                     dq_f, margin[i] = _measured_squeeze(x, n_in, J, kp, mu, squeeze_force,
-                                                        _TORSION)
+                                                        _TORSION, to_dq)
                     if dq_f is not None:
                         measured[i] = True
                         sq[i, 7:] = np.clip(target[7:] + dq_f, lo, hi)
@@ -286,10 +313,20 @@ def servo_squeeze(
                 if not len(gaps):
                     break
                 A = np.einsum("ki,kin->kn", n_in, J)  # normal rows
-                dq = np.linalg.pinv(A, rcond=1e-3) @ gaps
-                target[7:] = np.clip(target[7:] + dq, lo, hi)
+                if mech is None:
+                    dq = np.linalg.pinv(A, rcond=1e-3) @ gaps
+                    target[7:] = np.clip(target[7:] + dq, lo, hi)
+                else:
+                    Tz = _mech.tangent(mech, target[7:])
+                    dz = np.linalg.pinv(A @ Tz, rcond=1e-3) @ gaps
+                    target[7:] = np.clip(step(target[7:], dz), lo, hi)
             if not measured[i]:
-                sq[i, 7:] = np.clip(sq[i, 7:] + (target[7:] - gs.grasp_qpos[i, 7:]), lo, hi)
+                if mech is None:
+                    sq[i, 7:] = np.clip(sq[i, 7:] + (target[7:] - gs.grasp_qpos[i, 7:]),
+                                        lo, hi)
+                else:
+                    dz = _mech.reduced(mech, target[7:] - gs.grasp_qpos[i, 7:])
+                    sq[i, 7:] = np.clip(step(sq[i, 7:], dz), lo, hi)
     extras = {k: v for k, v in gs.extras.items() if not k.startswith("valid/")}
     extras["servo/gap"] = gap0
     extras["servo/force_margin"] = margin
