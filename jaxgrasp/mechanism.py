@@ -18,8 +18,15 @@ joints each sweep moves form that actuator's group; groups must be disjoint (the
 is then a product of one-parameter curves). `project` maps any joint vector onto those
 curves: the group's joints become the recorded posture at its own ``s``, interpolated
 linearly (so ``coef @ project(q) == coef @ q`` inside the swept range), the other joints
-are left as they are. A hand without passive joints has no mechanism (None), and every
-function here is then the identity: nothing changes for fully actuated hands.
+are left as they are.
+
+A joint that follows a servoed one through a joint equality, without a servo of its
+own (``q_f = poly(q_leader)``: a coupled distal joint), is not passive, but it is not
+servoed either: a joint-by-joint squeeze would move it by ``tau / 1`` and leave the
+leader's servo short of the torque the follower's link needs. The leader's sweep moves
+it, so it joins the leader's group like a passive joint (`unservoed_joints`). A hand
+whose every joint has a servo of its own has no mechanism (None), and every function
+here is then the identity: nothing changes for fully actuated hands.
 
 Reduced coordinates ``z`` (numpy, for the per-grasp linear algebra of pre-grasps and
 squeezes) are the joints outside every group followed by one ``s`` per group;
@@ -40,6 +47,7 @@ import numpy as np
 __all__ = [
     "Mechanism",
     "passive_joints",
+    "unservoed_joints",
     "free_motion",
     "project",
     "reduced",
@@ -131,6 +139,18 @@ def passive_joints(hand) -> np.ndarray:
     return ~driven
 
 
+def unservoed_joints(hand) -> np.ndarray:
+    """(n,) bool: joints no actuator's transmission moves (directly or through a
+    coupling tendon): the passive joints and the joint-equality followers."""
+    servoed = np.zeros(hand.n_joints, bool)
+    for a in hand.actuators:
+        if a.transmission == "joint":
+            servoed[a.target] = True
+        else:
+            servoed[list(hand.couplings[a.target].joints)] = True
+    return ~servoed
+
+
 def _mj_model(hand, model=None):
     import mujoco
 
@@ -142,20 +162,21 @@ def _mj_model(hand, model=None):
 
 
 def free_motion(hand, model: Any = None) -> Mechanism | None:
-    """The free-space motion of ``hand``'s passive joints (`Mechanism`), or None.
+    """The free-space motion of ``hand``'s joints without a servo of their own
+    (`Mechanism`), or None.
 
-    None for a hand without passive joints (`passive_joints`), and, with a warning,
+    None for a hand whose joints all have one (`unservoed_joints`), and, with a warning,
     where the motion cannot be measured or is not a product of one-parameter curves
     (the MJCF is unavailable, an actuator has no position feedback or no control range,
     two actuators move the same joints). ``model``: the hand's ``mujoco.MjModel`` where
     ``hand.source`` is not a loadable spec. Cached per hand source.
     """
-    if not passive_joints(hand).any():
+    if not unservoed_joints(hand).any():
         return None
     if model is None and hand.source in ("arrays", "MjModel"):
         warnings.warn(
-            f"hand {hand.name!r} has passive joints but no MJCF to measure their free "
-            "motion from: synthesis sets them freely (pass the MjModel to "
+            f"hand {hand.name!r} has joints without a servo but no MJCF to measure "
+            "their free motion from: synthesis sets them freely (pass the MjModel to "
             "jaxgrasp.mechanism.free_motion)", UserWarning, stacklevel=2)
         return None
     if model is None:
@@ -186,6 +207,7 @@ def _measure(hand, model) -> Mechanism | None:
         adr.append(int(m.jnt_qposadr[j]))
     adr = np.asarray(adr)
     passive = passive_joints(hand)
+    unservoed = unservoed_joints(hand)
     coef = _actuator_coefficients(m, d, adr)
     lo_j, hi_j = np.asarray(hand.joint_lower), np.asarray(hand.joint_upper)
     # Every actuator held where it puts the reference posture.
@@ -213,8 +235,8 @@ def _measure(hand, model) -> Mechanism | None:
             qs.append(d.qpos[adr].copy())
         qs = np.clip(np.asarray(qs), lo_j, hi_j)
         moved = np.ptp(qs, axis=0) > 1e-6
-        if not (moved & passive).any():
-            continue  # this actuator moves no passive joint: its joints stay free
+        if not (moved & unservoed).any():
+            continue  # moves only servoed joints: they stay free
         s = qs @ coef[a]
         order = np.argsort(s, kind="stable")
         s, qs = s[order], qs[order]
@@ -229,7 +251,7 @@ def _measure(hand, model) -> Mechanism | None:
         stiff.append(-float(b1[a]))
         coefs.append(coef[a])
     if not groups:
-        return _give_up(hand, "no actuator moves its passive joints")
+        return _give_up(hand, "no actuator moves its unservoed joints")
     flat = [j for g in groups for j in g]
     if len(flat) != len(set(flat)):
         return _give_up(hand, "two actuators move the same joints")
@@ -256,9 +278,9 @@ def _copy_model(model):
 
 
 def _give_up(hand, why: str) -> None:
-    names = ", ".join(np.asarray(hand.joint_names)[passive_joints(hand)])
+    names = ", ".join(np.asarray(hand.joint_names)[unservoed_joints(hand)])
     warnings.warn(
-        f"hand {hand.name!r} has passive joints ({names}) but their free motion was "
+        f"hand {hand.name!r} has joints without a servo ({names}) but their motion was "
         f"not measured ({why}): synthesis sets them freely, "
         "and physics may close the hand elsewhere", UserWarning, stacklevel=3)
     return None

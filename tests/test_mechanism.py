@@ -134,11 +134,59 @@ def test_projection_batched_dtypes_gradients_and_reduced_coordinates(robotiq):
     np.testing.assert_allclose(M.reduced_stiffness(mech, np.ones(8)), [100.0])
 
 
+FINGER = """
+<mujoco>
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="palm">
+      <geom type="box" size="0.02 0.02 0.01"/>
+      <body name="proximal" pos="0 0 0.01">
+        <joint name="j_prox" axis="1 0 0" range="0 1.5" damping="0.1" armature="0.001"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.04" size="0.008"/>
+        <body name="distal" pos="0 0 0.04">
+          <joint name="j_dist" axis="1 0 0" range="0 1.5" damping="0.05"
+                 armature="0.001"/>
+          <geom type="capsule" fromto="0 0 0 0 0 0.03" size="0.007"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <equality>
+    <joint joint1="j_dist" joint2="j_prox" polycoef="0 0.8 0 0 0"/>
+  </equality>
+  <actuator>
+    <position joint="j_prox" kp="5" ctrlrange="0 1.5"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def test_a_joint_equality_follower_moves_with_its_leaders_servo(tmp_path):
+    """A distal joint that follows the proximal one (``q_d = 0.8 q_p``) with no servo
+    of its own joins the proximal servo's curve: projected onto ``0.8 q_p``, moved by
+    ``(1, 0.8)`` per unit of the servo's length, stiffness the servo's kp."""
+    path = tmp_path / "finger.xml"
+    path.write_text(FINGER)
+    hand = jg.load_hand(str(path))
+    assert not M.passive_joints(hand).any()
+    np.testing.assert_array_equal(M.unservoed_joints(hand), [False, True])
+    mech = M.free_motion(hand)
+    assert mech.groups == ((0, 1),) and mech.free == ()
+    np.testing.assert_allclose(mech.stiffness, [5.0])
+    q = np.array([[0.7, 0.1], [1.2, 1.4]])
+    np.testing.assert_allclose(M.project(mech, jnp.asarray(q)),
+                               np.stack([q[:, 0], 0.8 * q[:, 0]], -1), atol=2e-3)
+    p = np.asarray(M.project(mech, jnp.asarray(q[0])))
+    np.testing.assert_allclose(M.tangent(mech, p), [[1.0], [0.8]], atol=5e-3)
+    np.testing.assert_allclose(M.expand(mech, M.reduced(mech, p) + 0.1),
+                               [0.8, 0.64], atol=2e-3)
+
+
 @needs_menagerie
 def test_passive_joints_without_a_model_warn(robotiq):
     hand, _ = robotiq
     bare = dataclasses.replace(hand, source="arrays")
-    with pytest.warns(UserWarning, match="passive joints"):
+    with pytest.warns(UserWarning, match="joints without a servo"):
         assert M.free_motion(bare) is None
 
 
