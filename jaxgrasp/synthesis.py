@@ -17,9 +17,10 @@ Choices (documented defaults; nothing is tuned per hand or per object):
   object's thin side (``init_pool``, `least_width_across`): the hand must span what it
   closes over; each is rolled so that the hand's grip axis lies across that least width
   (``init_roll``, `grip_axis`).
-* Joint limits by projection (`optax.projections.projection_box`). An underactuated
-  hand's passive joints (no servo drives them, e.g. the Robotiq 2F-85's linkage) are
-  projected onto the free-space motion MuJoCo gives them (`jaxgrasp.mechanism`), in
+* Joint limits by projection (`optax.projections.projection_box`). Joints without a
+  servo of their own (an underactuated hand's passive joints, e.g. the Robotiq 2F-85's
+  linkage; joint-equality followers) are projected onto the free-space motion MuJoCo
+  gives them (`jaxgrasp.mechanism`), in
   the energy (so gradients reach the actuated joints through it) and after every
   step; pre-grasp and squeeze move along that motion too.
 * Two phases in one compiled block: the search (``steps``, contact switching, the main
