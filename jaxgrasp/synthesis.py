@@ -20,9 +20,8 @@ Choices (documented defaults; nothing is tuned per hand or per object):
 * Joint limits by projection (`optax.projections.projection_box`). Joints without a
   servo of their own (an underactuated hand's passive joints, e.g. the Robotiq 2F-85's
   linkage; joint-equality followers) are projected onto the free-space motion MuJoCo
-  gives them (`jaxgrasp.mechanism`), in
-  the energy (so gradients reach the actuated joints through it) and after every
-  step; pre-grasp and squeeze move along that motion too.
+  gives them (`jaxgrasp.mechanism`), in the energy (so gradients reach the actuated
+  joints through it) and after every step; pre-grasp and squeeze move along it too.
 * Two phases in one compiled block: the search (``steps``, contact switching, the main
   weights), then a polish (``polish_steps`` without switching, a fresh Adam at smaller
   steps, penetration weighted 10x up, force closure kept), because the force-closure
