@@ -157,9 +157,9 @@ class GraspProblem:
     contact_model: str = field(default="point_friction", metadata=dict(static=True))
     cand_finger: tuple[int, ...] = field(default=(), metadata=dict(static=True))
     com: jax.Array | None = None  # (3,) object centre of mass, for the ``hold`` term
-    # Free-space curves of an underactuated hand's passive joints
-    # (`jaxgrasp.mechanism.Mechanism`; None for a fully actuated hand): synthesis keeps
-    # its postures on them.
+    # Free-space curves of the hand's joints without a servo of their own (passive
+    # joints, joint-equality followers: `jaxgrasp.mechanism.Mechanism`; None when every
+    # joint has one): synthesis keeps its postures on them.
     mechanism: Any = None
 
     def jit_view(self) -> "GraspProblem":

@@ -121,12 +121,7 @@ def _actuator_coefficients(m, d, hand_qadr: np.ndarray) -> np.ndarray:
 def passive_joints(hand) -> np.ndarray:
     """(n,) bool: joints that no actuator drives, directly, through a coupling tendon,
     or through a joint equality with a driven joint."""
-    driven = np.zeros(hand.n_joints, bool)
-    for a in hand.actuators:
-        if a.transmission == "joint":
-            driven[a.target] = True
-        else:
-            driven[list(hand.couplings[a.target].joints)] = True
+    driven = ~unservoed_joints(hand)
     eqs = [c.joints for c in hand.couplings
            if c.kind == "equality" and len(c.joints) == 2]
     changed = True
