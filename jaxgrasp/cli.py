@@ -147,12 +147,37 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         msg = msg.replace("None (one contact per finger)", "omitted (one contact per finger)")
         print(f"jaxgrasp synthesize: error: {msg}", file=sys.stderr)
         return 2
+    problem = _servo_problem(args)
+    if problem:
+        print(f"jaxgrasp synthesize: error: {problem}", file=sys.stderr)
+        return 2
     specs, several = _object_specs(args.object)
     if not several:
         args.out = args.out or "grasps.npz"
         _synthesize_one(args, config, specs[0], args.out, args.picture)
         return 0
     return _synthesize_many(args, config, specs)
+
+
+def _servo_problem(args: argparse.Namespace) -> str | None:
+    """Why the servo squeeze or the physics validation cannot run this hand (checked
+    before synthesis, so that no run is lost to it), or None."""
+    from .hand import SERVO_KINDS, load_hand
+
+    if args.squeeze != "servo" and args.validate == "none":
+        return None
+    hand = load_hand(args.hand)
+    bad = [a.name for a in hand.actuators if a.kind not in SERVO_KINDS]
+    if not hand.actuators:
+        why = f"hand {args.hand!r} has no actuators"
+    elif bad:
+        why = (f"hand {args.hand!r}: actuators {bad} have no position feedback "
+               "(motors, velocity servos, plugins other than mujoco.pid)")
+    else:
+        return None
+    return (f"{why}, so its joints cannot be held at a target in physics; give it "
+            "position actuators, or synthesize without physics with --squeeze plan "
+            "--validate none")
 
 
 def _object_specs(given: list[str]) -> tuple[list[str], bool]:

@@ -33,6 +33,8 @@ __all__ = [
     "load_hand",
     "hand_from_mujoco",
     "servo_stiffness",
+    "pid_actuators",
+    "SERVO_KINDS",
 ]
 
 _ASSET_DIR = os.path.join(os.path.dirname(__file__), "assets", "hands")
@@ -64,10 +66,15 @@ class Actuator:
         transmission: ``"joint"`` or ``"tendon"``.
         target: index into ``hand.joint_names`` (joint) or ``hand.couplings`` (tendon).
         gear: transmission gear (first component).
-        kp: position gain (``gainprm[0]``) for position actuators, 0 otherwise.
+        kp: position stiffness (force per unit actuator length) of a servo, 0
+            otherwise: ``-biasprm[1]`` of an affine-bias actuator, the ``kp`` of a
+            ``mujoco.pid`` plugin.
         ctrl_range: (lo, hi), or (-inf, inf) when unlimited.
-        kind: ``"position"`` when MuJoCo's bias is ``-kp * length`` (a position servo),
-            else ``"other"``.
+        kind: ``"position"`` when MuJoCo's bias falls with the actuator length
+            (``biasprm[1] < 0``: a position servo, ``<position>`` or a rescaled
+            ``<general>`` such as the Robotiq 2F-85's 0..255 one), ``"pid"`` for a
+            ``mujoco.pid`` plugin (its control is the target length), else
+            ``"other"`` (motors, velocity servos, other plugins).
     """
 
     name: str
@@ -192,6 +199,22 @@ class HandModel:
         )
 
 
+SERVO_KINDS = ("position", "pid")  # actuators that hold a joint target
+
+
+def pid_actuators(spec: Any) -> dict[str, dict[str, float]]:
+    """``{actuator name: {"kp": ..., "ki": ..., ...}}`` for the actuators of a
+    ``mujoco.MjSpec`` that are ``mujoco.pid`` plugin instances (the compiled model does
+    not say which plugin an actuator runs)."""
+    configs = {p.name: p.config for p in spec.plugins if p.plugin_name == "mujoco.pid"}
+    out: dict[str, dict[str, float]] = {}
+    for a in spec.actuators:
+        inst = a.plugin.name if a.plugin.active else ""
+        if a.plugin.plugin_name == "mujoco.pid" and inst in configs:
+            out[a.name] = {k: float(v) for k, v in configs[inst].items() if v}
+    return out
+
+
 def servo_stiffness(hand: HandModel) -> np.ndarray:
     """(n_joints,) position-servo stiffness each joint sees, N m/rad (1 where no position
     actuator acts): ``kp gear^2`` of a joint actuator, ``kp (gear c_j)^2`` of a coupling
@@ -200,7 +223,7 @@ def servo_stiffness(hand: HandModel) -> np.ndarray:
     """
     kp = np.zeros(hand.n_joints)
     for a in hand.actuators:
-        if a.kind != "position":
+        if a.kind not in SERVO_KINDS:
             continue
         if a.transmission == "joint":
             kp[a.target] += a.kp * a.gear**2
@@ -399,16 +422,20 @@ def load_hand(spec: Any, *, name: str | None = None) -> HandModel:
         model = mujoco.MjModel.from_xml_path(path)
     except ValueError as e:
         raise HandSpecError(f"MuJoCo could not compile {path!r}: {e}") from None
+    pid = pid_actuators(mujoco.MjSpec.from_file(path)) if model.nplugin else {}
     label = name or (os.fspath(spec) if not os.path.exists(os.fspath(spec)) else
                      os.path.splitext(os.path.basename(path))[0])
-    return hand_from_mujoco(model, name=label, source=os.fspath(spec))
+    return hand_from_mujoco(model, name=label, source=os.fspath(spec), pid=pid)
 
 
-def hand_from_mujoco(model: Any, *, name: str = "hand", source: str = "MjModel") -> HandModel:
+def hand_from_mujoco(model: Any, *, name: str = "hand", source: str = "MjModel",
+                     pid: dict[str, dict[str, float]] | None = None) -> HandModel:
     """Extract a `HandModel` from a compiled ``mujoco.MjModel``.
 
     Runs ``mj_kinematics`` at ``qpos0``: joint axes and anchors in the world frame give
-    the joint twists, body and site poses give the reference poses.
+    the joint twists, body and site poses give the reference poses. ``pid``: the
+    model's ``mujoco.pid`` plugin actuators (`pid_actuators` of its spec; a compiled
+    model alone does not name its plugins, so without it they count as ``"other"``).
     """
     import mujoco
 
@@ -530,14 +557,20 @@ def hand_from_mujoco(model: Any, *, name: str = "hand", source: str = "MjModel")
                 f"{source}: actuator {nm(obj.mjOBJ_ACTUATOR, a, 'actuator')!r} uses a "
                 "transmission jaxgrasp does not model (only joints and fixed tendons)"
             )
-        kp = float(m.actuator_gainprm[a, 0])
-        bias = m.actuator_biasprm[a, :3]
-        is_pos = bool(np.isclose(bias[1], -kp) and kp > 0)
+        a_name = nm(obj.mjOBJ_ACTUATOR, a, "actuator")
+        cfg = (pid or {}).get(a_name)
+        if int(m.actuator_plugin[a]) >= 0:
+            kind = "pid" if cfg is not None and cfg.get("kp", 0.0) > 0 else "other"
+            kp = cfg["kp"] if kind == "pid" else 0.0
+        else:
+            b1 = float(m.actuator_biasprm[a, 1])
+            affine = int(m.actuator_biastype[a]) == int(mujoco.mjtBias.mjBIAS_AFFINE)
+            kind = "position" if affine and b1 < 0 else "other"
+            kp = -b1 if kind == "position" else 0.0
         lo, hi = (m.actuator_ctrlrange[a] if m.actuator_ctrllimited[a] else (-np.inf, np.inf))
         actuators.append(
-            Actuator(nm(obj.mjOBJ_ACTUATOR, a, "actuator"), transmission, target,
-                     float(m.actuator_gear[a, 0]), kp if is_pos else 0.0,
-                     (float(lo), float(hi)), "position" if is_pos else "other")
+            Actuator(a_name, transmission, target, float(m.actuator_gear[a, 0]), kp,
+                     (float(lo), float(hi)), kind)
         )
     return make_hand(
         joint_twists=np.array(twists),

@@ -40,6 +40,13 @@ Deviations from DexGraspBench (measured in experiments/bench_validation.py and t
   MJX cannot collide with the object (cylinder -> capsule, ellipsoid -> box; a cylinder
   object -> its 24-gon prism hull), listed in ``meta["validation"]["substitutions"]``.
 - A test stops at the first check that exceeds a threshold (the verdict cannot change).
+- A hand whose servos are not resolved at 4 ms runs at 2 ms (or 1 ms) with as many
+  more steps, the same durations (`jaxgrasp.validate._scene.servo_timestep`: the hand
+  alone closing at dt and dt / 4 must agree). Of the measured hands only the Robotiq
+  2F-85 needs it (Menagerie v4 on the soup can: 0 of 16 grasps held at 4 ms, 13 at
+  2 ms); the Allegro, Shadow and LEAP hands keep 4 ms. Listed in the substitutions.
+- Actuators that are ``mujoco.pid`` plugins (the Shadow DEX-EE's) are servos too:
+  their control is the target length, their integral starts empty at the reset.
 - Opt-in (``settle_exit=True``, C backend, off by default): a direction also stops,
   passed, once the scene has been at rest for 0.4 s with the object under half the
   limits (``valid/settled_s`` says when). This one can change a verdict in principle;
@@ -248,6 +255,7 @@ def validate_grasps(
     for i, (path, scale) in enumerate(zip(gs.obj_path, gs.obj_scale)):
         groups.setdefault((str(path), float(scale)), []).append(i)
     subs: list[str] = []
+    used = protocol  # the scenes' own (a hand may need a finer timestep)
     timings: dict[str, float] = {}
     for (path, scale), idx_list in groups.items():
         idx = np.asarray(idx_list)
@@ -263,6 +271,7 @@ def validate_grasps(
             protocol=protocol,
             convex_method=convex_method,
         )
+        used = scene.protocol
         if (
             tuple(gs.joint_names) != scene.joint_names
             and len(gs.joint_names) != scene.n_joints
@@ -324,7 +333,7 @@ def validate_grasps(
     meta = dict(gs.meta)
     meta["validation"] = dict(
         backend=backend,
-        protocol=protocol.asdict(),
+        protocol=used.asdict(),
         directions=list(DIRECTION_NAMES),
         noslip_iterations=(
             0

@@ -60,7 +60,9 @@ def _reset(scene: Scene, plan: Plan, i: int, d) -> None:
     d.mocap_pos[scene.mocap_id] = plan.mocap_pos0[i]
     d.mocap_quat[scene.mocap_id] = plan.mocap_quat0[i]
     d.ctrl[:] = plan.ctrl0[i]
-    for a in np.flatnonzero(m.actuator_actadr >= 0):  # filtered actuators start settled
+    # Filtered actuators start settled; a plugin's activation (a PID's integral and
+    # slew state) keeps the reset MuJoCo gave it.
+    for a in np.flatnonzero((m.actuator_actadr >= 0) & (m.actuator_plugin < 0)):
         d.act[m.actuator_actadr[a]] = plan.ctrl0[i, a]
     mujoco.mj_forward(m, d)
 

@@ -118,7 +118,9 @@ def joint_targets_to_ctrl(scene, joints: np.ndarray) -> np.ndarray:
     fixed-tendon coefficients, ...); its force law ``gain * ctrl + bias(length) = 0``
     (velocity 0) is solved for ctrl, then clipped to the control range. For a position
     servo (bias = -kp * length, gain = kp) this is ctrl = length; for the Robotiq
-    2F-85's 0..255 actuator (gain 0.3137 vs bias -100 * length) it is length * 100 / 0.3137.
+    2F-85's 0..255 actuator (gain 0.3137 vs bias -100 * length) it is
+    length * 100 / 0.3137; a ``mujoco.pid`` plugin (``scene.pid``) tracks its control:
+    ctrl = length.
     Actuators without a position-dependent bias (motors) cannot hold a target: error.
     """
     import mujoco
@@ -133,10 +135,12 @@ def joint_targets_to_ctrl(scene, joints: np.ndarray) -> np.ndarray:
     out = np.zeros((joints.shape[0], m.nu))
     gain0, gain1 = m.actuator_gainprm[:, 0], m.actuator_gainprm[:, 1]
     b0, b1 = m.actuator_biasprm[:, 0], m.actuator_biasprm[:, 1]
-    if np.any(np.abs(b1) < 1e-12):
+    pid = scene.pid if scene.pid is not None else np.zeros(m.nu, bool)
+    no_feedback = (np.abs(b1) < 1e-12) & ~pid
+    if np.any(no_feedback):
         bad = [
             mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) or f"actuator{a}"
-            for a in np.flatnonzero(np.abs(b1) < 1e-12)
+            for a in np.flatnonzero(no_feedback)
         ]
         raise ValueError(
             f"actuators {bad} have no position feedback (not servos): "
@@ -152,7 +156,8 @@ def joint_targets_to_ctrl(scene, joints: np.ndarray) -> np.ndarray:
         L = d.actuator_length
         affine = m.actuator_gaintype == mujoco.mjtGain.mjGAIN_AFFINE
         g = np.where(affine, gain0 + gain1 * L, gain0)
-        out[k] = -(b0 + b1 * L) / g
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[k] = np.where(pid, L, -(b0 + b1 * L) / g)
     lim = m.actuator_ctrllimited.astype(bool)
     lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
     out = np.where(lim, np.clip(out, lo, hi), out)

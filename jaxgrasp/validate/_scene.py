@@ -25,10 +25,13 @@ the object's pieces (recorded in ``substitutions``).
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..hand import pid_actuators
 from ._protocol import PROTOCOL, Protocol
 
 __all__ = ["Scene", "build_scene"]
@@ -66,6 +69,8 @@ class Scene:
         hand_bodies: body ids of the attached hand (for "links in contact").
         substitutions: human-readable list of geom substitutions made (MJX only).
         for_mjx: whether contacts are explicit hand-object pairs.
+        pid: (nu,) bool, actuators that are ``mujoco.pid`` plugins (their control is
+            the target actuator length).
     """
 
     model: object
@@ -88,6 +93,7 @@ class Scene:
     substitutions: tuple[str, ...] = ()
     for_mjx: bool = False
     info: dict = field(default_factory=dict)
+    pid: np.ndarray | None = None
 
     @property
     def n_joints(self) -> int:
@@ -135,6 +141,94 @@ def _cylinder_mesh(radius: float, half_height: float, n: int = 24):
         [np.c_[ring, np.full(n, -half_height)], np.c_[ring, np.full(n, half_height)]]
     )
     return V
+
+
+_TIMESTEP_FORCE_TOL = 0.2  # of an actuator's force scale
+_TIMESTEP_JOINT_TOL = 0.05  # rad (m)
+_MIN_TIMESTEP = 0.001  # s
+
+
+@functools.lru_cache(maxsize=32)
+def servo_timestep(path: str, timestep: float) -> float:
+    """The protocol's ``timestep``, or a half of it, or a quarter..., down to 1 ms: the
+    largest at which the hand's servos behave as they do at a quarter of it.
+
+    DexGraspBench runs every hand at 4 ms. Some hands' actuators are not resolved
+    there: the Robotiq 2F-85's tendon servo has a velocity term (``biasprm[2]`` -10)
+    and a force limit of 5, and at 4 ms its linkage's velocity chatters, so the servo
+    sits at its force limit in the opening direction while it closes (measured on the
+    Menagerie 2F-85 v4 and 16 soup-can grasps: 0 held at 4 ms, 13 at 2 ms, 13 at 1 ms).
+    The check: the hand alone (gravity and contacts off) closes every actuator over
+    its control range in 0.4 s and holds for 0.4 s, at ``dt`` and at ``dt / 4``; while
+    an actuator's force in the hold differs by more than `_TIMESTEP_FORCE_TOL` of its
+    force scale (force limit, else gain x control span) or a joint by more than
+    `_TIMESTEP_JOINT_TOL`, ``dt`` is halved. Measured: the Menagerie Allegro, Shadow and
+    LEAP hands keep 4 ms (forces within 0.3% of scale, joints within 0.01 rad); both
+    2F-85 versions get 2 ms (at 4 ms their force differs by 104% of scale, at 2 ms by
+    under 0.1%). Cached per (MJCF path, timestep).
+    """
+    mujoco = _mj()
+
+    model = mujoco.MjModel.from_xml_path(path)
+    if model.nu == 0:
+        return timestep
+    dt = timestep
+    while dt / 2 >= _MIN_TIMESTEP * (1 - 1e-9):
+        f_dt, q_dt = _free_close(model, dt)
+        f_ref, q_ref = _free_close(model, dt / 4)
+        scale = _force_scale(model)
+        bad_force = np.abs(f_dt - f_ref).max(axis=0) > _TIMESTEP_FORCE_TOL * scale
+        if not bad_force.any() and np.abs(q_dt - q_ref).max() <= _TIMESTEP_JOINT_TOL:
+            break
+        dt /= 2
+    return dt
+
+
+def _force_scale(model) -> np.ndarray:
+    span = np.where(model.actuator_ctrllimited.astype(bool),
+                    np.diff(model.actuator_ctrlrange, axis=1)[:, 0], 1.0)
+    scale = np.abs(model.actuator_gainprm[:, 0]) * span
+    lim = model.actuator_forcelimited.astype(bool)
+    limit = np.abs(model.actuator_forcerange).max(axis=1)
+    scale = np.where(lim, np.minimum(scale, limit), scale)
+    return np.maximum(scale, 1e-9)
+
+
+def _free_close(model, dt: float, close_s: float = 0.4, hold_s: float = 0.4):
+    """Actuator forces and qpos (samples every 20 ms of the hold) of the hand alone
+    closing every limited actuator from 10% to 90% of its control range."""
+    mujoco = _mj()
+
+    m = _copy_model(model)
+    default = mujoco.MjModel.from_xml_string("<mujoco/>").opt
+    for name in ("iterations", "ls_iterations", "tolerance", "ls_tolerance", "solver",
+                 "jacobian", "enableflags"):  # the scene's solver, not the hand's own
+        setattr(m.opt, name, getattr(default, name))
+    m.opt.timestep = dt
+    m.opt.gravity[:] = 0.0
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    m.opt.noslip_iterations = 0
+    m.opt.disableflags = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    d = mujoco.MjData(m)
+    lim = m.actuator_ctrllimited.astype(bool)
+    lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
+    n_close, n_hold = int(round(close_s / dt)), int(round(hold_s / dt))
+    every = max(1, int(round(0.02 / dt)))
+    forces, qpos = [], []
+    for k in range(n_close + n_hold):
+        t = min(1.0, (k + 1) / n_close)
+        d.ctrl[:] = np.where(lim, lo + (0.1 + 0.8 * t) * (hi - lo), 0.0)
+        mujoco.mj_step(m, d)
+        if k >= n_close and (k + 1 - n_close) % every == 0:
+            forces.append(d.actuator_force.copy())
+            qpos.append(d.qpos.copy())
+    return np.array(forces), np.array(qpos)
+
+
+def _copy_model(model):
+    import copy
+
+    return copy.copy(model)
 
 
 def build_scene(
@@ -209,6 +303,18 @@ def build_scene(
     if any(j.type == mujoco.mjtJoint.mjJNT_FREE for j in hand_spec.joints):
         raise HandSpecError(f"{path!r}: the hand MJCF already has a free joint")
 
+    substitutions: list[str] = []
+    dt = servo_timestep(path, protocol.timestep)
+    if dt < protocol.timestep:
+        k = int(round(protocol.timestep / dt))
+        substitutions.append(
+            f"timestep {protocol.timestep:g} -> {dt:g} s, {k}x the steps (same "
+            f"durations): at {protocol.timestep:g} s the hand's servos do not settle "
+            "where they do at a quarter of it (`servo_timestep`)")
+        protocol = dataclasses.replace(
+            protocol, timestep=dt, steps_per_waypoint=protocol.steps_per_waypoint * k,
+            steps_per_check=protocol.steps_per_check * k)
+
     spec = mujoco.MjSpec()
     spec.modelname = "jaxgrasp_validation"
     opt = spec.option
@@ -268,7 +374,6 @@ def build_scene(
 
     hand_geoms = [g for g in spec.geoms if g.name.startswith(HAND_PREFIX)]
     hand_coll = [g for g in hand_geoms if _is_collision_geom(g)]
-    substitutions: list[str] = []
     if for_mjx:
         obj_type = {
             "sphere": gt.mjGEOM_SPHERE,
@@ -458,6 +563,13 @@ def _index(
     jr = mujoco.mj_name2id(model, obj_t.mjOBJ_JOINT, "hand_root")
     jo = mujoco.mj_name2id(model, obj_t.mjOBJ_JOINT, "object")
     gid = lambda n: mujoco.mj_name2id(model, obj_t.mjOBJ_GEOM, n)  # noqa: E731
+    pid_names = pid_actuators(spec)
+    pid = np.array([model.actuator(a).name in pid_names for a in range(model.nu)], bool)
+    if for_mjx and pid.any():
+        raise ValueError(
+            f"{hand!r} drives its joints with mujoco.pid plugin actuators, which MJX "
+            "does not run: validate with backend='mujoco'"
+        )
     return Scene(
         model=model,
         hand=hand,
@@ -483,6 +595,7 @@ def _index(
         substitutions=substitutions,
         for_mjx=for_mjx,
         info=dict(convex_method=convex_method),
+        pid=pid,
     )
 
 
