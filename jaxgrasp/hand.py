@@ -552,6 +552,15 @@ def hand_from_mujoco(model: Any, *, name: str = "hand", source: str = "MjModel",
             transmission, target = "joint", mj_to_joint[tid]
         elif ttype == trn.mjTRN_TENDON and tid in tendon_to_coupling:
             transmission, target = "tendon", tendon_to_coupling[tid]
+        elif ttype == trn.mjTRN_TENDON:
+            raise HandSpecError(
+                f"{source}: actuator {nm(obj.mjOBJ_ACTUATOR, a, 'actuator')!r} pulls "
+                f"the spatial tendon {nm(obj.mjOBJ_TENDON, tid, 'tendon')!r}, whose "
+                "length is not linear in the joints (a tendon-driven hand, e.g. the "
+                "Tetheria Aero Hand): jaxgrasp models joint and fixed-tendon "
+                "transmissions only. Use a variant of the MJCF whose actuators drive "
+                "the joints (position actuators, or fixed tendons over the joints)"
+            )
         else:
             raise HandSpecError(
                 f"{source}: actuator {nm(obj.mjOBJ_ACTUATOR, a, 'actuator')!r} uses a "

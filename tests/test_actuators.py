@@ -166,3 +166,32 @@ def test_validation_timestep_is_refined_only_where_the_servos_need_it():
     assert p.steps_per_check * p.timestep == pytest.approx(0.2)
     assert any(s.startswith("timestep 0.004 -> 0.002") for s in scene.substitutions)
     assert build_scene("allegro", "sphere:0.02").protocol.timestep == 0.004
+
+
+SPATIAL = """
+<mujoco>
+  <worldbody>
+    <body name="palm">
+      <geom type="box" size="0.02 0.02 0.01"/>
+      <site name="s0" pos="0 0.01 0.01"/>
+      <body name="finger" pos="0 0 0.01">
+        <joint name="j" axis="1 0 0" range="0 1.5"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.04" size="0.008"/>
+        <site name="s1" pos="0 0.01 0.03"/>
+      </body>
+    </body>
+  </worldbody>
+  <tendon><spatial name="flexor"><site site="s0"/><site site="s1"/></spatial></tendon>
+  <actuator><position name="pull" tendon="flexor" kp="100" ctrlrange="0.01 0.05"/></actuator>
+</mujoco>
+"""
+
+
+def test_a_spatial_tendon_actuator_is_refused_with_what_to_do(tmp_path):
+    from jaxgrasp.hand import HandSpecError
+
+    path = tmp_path / "spatial.xml"
+    path.write_text(SPATIAL)
+    with pytest.raises(HandSpecError, match="'pull' pulls the spatial tendon 'flexor'"
+                       ".*position actuators"):
+        load_hand(str(path))
