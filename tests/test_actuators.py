@@ -182,7 +182,9 @@ SPATIAL = """
     </body>
   </worldbody>
   <tendon><spatial name="flexor"><site site="s0"/><site site="s1"/></spatial></tendon>
-  <actuator><position name="pull" tendon="flexor" kp="100" ctrlrange="0.01 0.05"/></actuator>
+  <actuator>
+    <position name="pull" tendon="flexor" kp="100" ctrlrange="0.01 0.05"/>
+  </actuator>
 </mujoco>
 """
 
