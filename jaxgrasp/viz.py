@@ -208,11 +208,30 @@ def render_grasp_images(gs: Any, indices: Any, size: int = 320,
             renderer = mujoco.Renderer(m, size, size)
         d = mujoco.MjData(m)
         cam = _grasp_camera(scene, gs, i, d, view)
-        renderer.update_scene(d, camera=cam)
+        renderer.update_scene(d, camera=cam, scene_option=_scene_option(scene))
         images.append(renderer.render().copy())
     if renderer is not None:
         renderer.close()
     return images
+
+
+def _scene_option(scene: Any) -> Any:
+    """MuJoCo's default visible geom groups (0-2), plus the groups of the hand's
+    collision geoms where some link has a collision geom but nothing visible (Menagerie
+    puts collision geoms in group 3; an MJCF without visual meshes would otherwise
+    render without those links)."""
+    import mujoco
+
+    m = scene.model
+    opt = mujoco.MjvOption()
+    shown = set(np.flatnonzero(np.asarray(opt.geomgroup)).tolist())
+    visible_bodies = {int(m.geom_bodyid[g]) for g in range(m.ngeom)
+                      if int(m.geom_group[g]) in shown and m.geom_rgba[g, 3] > 0}
+    hidden = [g for g in scene.hand_geoms
+              if int(m.geom_bodyid[g]) not in visible_bodies]
+    for g in hidden:
+        opt.geomgroup[min(int(m.geom_group[g]), 5)] = 1
+    return opt
 
 
 def _reset(scene: Any, plan: Any, d: Any) -> None:
@@ -350,7 +369,7 @@ def render_rollout(gs: Any, index: int, path: str, *, direction: str | None = No
         def render(j: int) -> np.ndarray:
             d.qpos[:], d.mocap_pos[:], d.mocap_quat[:] = states[j]
             mujoco.mj_forward(m, d)
-            renderer.update_scene(d, camera=cam)
+            renderer.update_scene(d, camera=cam, scene_option=_scene_option(scene))
             return renderer.render().copy()
 
         write_png(path, grid([render(j) for j in picks], cols=len(picks)))

@@ -179,3 +179,35 @@ def test_show_options_need_a_rollout(tmp_path, capsys):
         main(["show", path, "--video", str(tmp_path / "v.gif")])
     with pytest.raises(SystemExit, match=r"integer in \[0, 2\)"):
         main(["show", path, "--rollout", "5"])
+
+
+COLLISION_ONLY = """
+<mujoco>
+  <worldbody>
+    <body name="palm">
+      <geom type="box" size="0.03 0.03 0.01" group="3"/>
+      <body name="finger" pos="0 0 0.01">
+        <joint name="j" axis="1 0 0" range="0 1.5"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.04" size="0.008" group="3"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><position joint="j" kp="1" ctrlrange="0 1.5"/></actuator>
+</mujoco>
+"""
+
+
+def test_links_without_visual_geoms_are_drawn_by_their_collision_geoms(tmp_path):
+    from jaxgrasp.validate import build_scene
+    from jaxgrasp.viz import _scene_option
+
+    path = tmp_path / "collision_only.xml"
+    path.write_text(COLLISION_ONLY)
+    assert list(_scene_option(build_scene(str(path), "sphere:0.02")).geomgroup) == \
+        [1, 1, 1, 1, 0, 0]
+    # Hands with visual geoms on every link keep MuJoCo's default groups.
+    for hand in ("parallel_jaw", "menagerie:wonik_allegro/right_hand"):
+        if hand.startswith("menagerie") and not os.environ.get("MENAGERIE_ROOT"):
+            continue
+        opt = _scene_option(build_scene(hand, "sphere:0.02"))
+        assert list(opt.geomgroup) == [1, 1, 1, 0, 0, 0], hand
