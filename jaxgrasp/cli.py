@@ -338,7 +338,7 @@ def _synthesize_one(args: argparse.Namespace, config, spec: str, out: str,
     if "servo/measured" in grasps.extras:  # where the squeeze's force sits on MuJoCo's contacts
         rows.append(("squeeze on measured contacts", int(grasps.extras["servo/measured"].sum())))
     t_val = 0.0
-    backend = _choose_backend(args.validate)
+    backend = _choose_backend(args.validate, hand)
     _note_mjx_on_cpu(backend)
     if backend is not None:
         from . import validate
@@ -402,13 +402,17 @@ def _load_object(args: argparse.Namespace, spec: str):
     return geometry.load_object(spec, scale=args.scale, allow_open=True)
 
 
-def _choose_backend(choice: str) -> str | None:
+def _choose_backend(choice: str, hand: Any = None) -> str | None:
+    """``--validate``'s backend: ``auto`` is MJX on an accelerator, C MuJoCo on a CPU or
+    for a hand with ``mujoco.pid`` plugin actuators (MJX runs no plugins)."""
     if choice == "none":
         return None
     if choice != "auto":
         return choice
     import jax
 
+    if hand is not None and any(a.kind == "pid" for a in hand.actuators):
+        return "mujoco"
     return "mjx" if jax.default_backend() in ("gpu", "tpu") else "mujoco"
 
 

@@ -197,3 +197,18 @@ def test_a_spatial_tendon_actuator_is_refused_with_what_to_do(tmp_path):
     with pytest.raises(HandSpecError, match="'pull' pulls the spatial tendon 'flexor'"
                        ".*position actuators"):
         load_hand(str(path))
+
+
+def test_pid_hands_validate_on_c_mujoco(hand_paths, monkeypatch):
+    """MJX runs no plugins: a PID hand's MJX scene is refused with what to use, and
+    the CLI's automatic backend picks C MuJoCo for it even on an accelerator."""
+    import jax
+
+    from jaxgrasp.cli import _choose_backend
+
+    with pytest.raises(ValueError, match="mujoco.pid plugin.*backend='mujoco'"):
+        build_scene(hand_paths[0], "sphere:0.02", for_mjx=True)
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert _choose_backend("auto", load_hand(hand_paths[0])) == "mujoco"
+    assert _choose_backend("auto", load_hand("parallel_jaw")) == "mjx"
+    assert _choose_backend("mjx", load_hand(hand_paths[0])) == "mjx"  # as asked
