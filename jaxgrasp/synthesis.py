@@ -376,6 +376,14 @@ def build_problem(
         obj = _geometry.collision_object(obj, config.object_collision)
     geom = _collision.hand_geometry(hand_spec if isinstance(hand_spec, str) else hand.source, hand,
                                     mesh=config.hand_mesh)
+    frozen = whole_hand_joints(hand, geom)
+    if frozen:  # they only repeat the wrist pose: hold them at their reference
+        idx = np.asarray(frozen)
+        q0 = np.clip(np.asarray(hand.joint_ref)[idx], np.asarray(hand.joint_lower)[idx],
+                     np.asarray(hand.joint_upper)[idx])
+        hand = dataclasses.replace(
+            hand, joint_lower=jnp.asarray(hand.joint_lower).at[idx].set(q0),
+            joint_upper=jnp.asarray(hand.joint_upper).at[idx].set(q0))
     cands = _collision.contact_candidates(geom, hand, include_palm=config.palm_contact,
                                           pad_cos=config.pad_cos)
     hs = _collision.hand_surface_points(geom, config.n_hand_points_per_geom)
@@ -421,6 +429,27 @@ def build_problem(
         mechanism=_mechanism.free_motion(hand),
     )
     return problem, approach_frame(problem)
+
+
+def whole_hand_joints(hand: HandModel, geom: Any) -> tuple[int, ...]:
+    """Joints that move every collision geom of the hand at once: those of the bodies
+    that are ancestors (or the body) of all of them, e.g. the six servoed slide and
+    hinge joints some MJCFs give a floating hand (Menagerie's UMI gripper). They move
+    the whole hand rigidly, which the wrist pose already does, so `build_problem` holds
+    them at their reference (the grasp files still carry them, at that value). A hand
+    whose root body carries collision geoms (a forearm, a palm) has none."""
+    bodies = (set(geom.capsule_body) | set(geom.box_body) | set(geom.sphere_body)
+              | set(geom.hull_body))
+    if not bodies:
+        return ()
+    common = None
+    for b in bodies:
+        chain = set()
+        while b >= 0:
+            chain.add(b)
+            b = hand.body_parent[b]
+        common = chain if common is None else common & chain
+    return tuple(j for j, b in enumerate(hand.joint_body) if b in common)
 
 
 def center_of_mass(obj) -> np.ndarray:

@@ -817,3 +817,84 @@ def test_cli_interrupt_points_to_resume(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     assert "interrupted" in err and "--resume" in err and "g.npz.partial.npz" in err
     assert "Traceback" not in err
+
+
+FLOATING_JAW = """
+<mujoco>
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="base">
+      <joint name="x" type="slide" axis="1 0 0" range="-1 1"/>
+      <joint name="y" type="slide" axis="0 1 0" range="-1 1"/>
+      <joint name="z" type="slide" axis="0 0 1" range="-1 1"/>
+      <joint name="rx" axis="1 0 0" range="-3 3"/>
+      <joint name="ry" axis="0 1 0" range="-3 3"/>
+      <joint name="rz" axis="0 0 1" range="-3 3"/>
+      <geom type="box" size="0.04 0.01 0.01"/>
+      <body name="left" pos="-0.03 0 0.03">
+        <joint name="l" type="slide" axis="1 0 0" range="0 0.025"/>
+        <geom type="box" size="0.005 0.01 0.02"/>
+      </body>
+      <body name="right" pos="0.03 0 0.03">
+        <joint name="r" type="slide" axis="-1 0 0" range="0 0.025"/>
+        <geom type="box" size="0.005 0.01 0.02"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <position joint="x" kp="100"/><position joint="y" kp="100"/>
+    <position joint="z" kp="100"/><position joint="rx" kp="10"/>
+    <position joint="ry" kp="10"/><position joint="rz" kp="10"/>
+    <position joint="l" kp="100" ctrlrange="0 0.025"/>
+    <position joint="r" kp="100" ctrlrange="0 0.025"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def test_joints_that_move_the_whole_hand_are_held_at_their_reference(tmp_path, sphere,
+                                                                     problem):
+    """A hand MJCF with servoed floating-base joints (slides and hinges above every
+    collision geom, like Menagerie's UMI gripper): they move all geoms rigidly (MuJoCo:
+    the geoms' poses relative to the base do not change), so synthesis holds them at
+    their reference and optimizes only the fingers; hands without such joints keep
+    their limits."""
+    import mujoco
+
+    from jaxgrasp.collision import hand_geometry
+    from jaxgrasp.synthesis import whole_hand_joints
+
+    path = str(tmp_path / "floating_jaw.xml")
+    with open(path, "w") as f:
+        f.write(FLOATING_JAW)
+    hand = jg.load_hand(path)
+    base = whole_hand_joints(hand, hand_geometry(path, hand))
+    assert [hand.joint_names[j] for j in base] == ["x", "y", "z", "rx", "ry", "rz"]
+    m = mujoco.MjModel.from_xml_path(path)
+    d = mujoco.MjData(m)
+
+    def relative_geom_poses(qpos):
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(m, d)
+        R0, p0 = d.xmat[1].reshape(3, 3), d.xpos[1]
+        return np.concatenate([(R0.T @ (d.geom_xpos - p0).T).T.ravel(),
+                               np.einsum("ji,gjk->gik", R0,
+                                         d.geom_xmat.reshape(-1, 3, 3)).ravel()])
+
+    q = np.array([0, 0, 0, 0, 0, 0, 0.01, 0.02])
+    moved = q.copy()
+    moved[list(base)] = [0.3, -0.2, 0.1, 0.5, -0.4, 1.0]
+    np.testing.assert_allclose(relative_geom_poses(moved), relative_geom_poses(q),
+                               atol=1e-9)
+
+    prob, info = build_problem(path, sphere, CONFIG)
+    lo, hi = np.asarray(prob.hand.joint_lower), np.asarray(prob.hand.joint_upper)
+    np.testing.assert_array_equal(lo[list(base)], 0.0)
+    np.testing.assert_array_equal(hi[list(base)], 0.0)
+    np.testing.assert_array_equal(lo[6:], [0, 0])
+    np.testing.assert_array_equal(hi[6:], [0.025, 0.025])
+    st = initialize(prob, info, 8, CONFIG, seed=1)
+    np.testing.assert_array_equal(np.asarray(st.q)[:, list(base)], 0.0)
+    allegro = jg.load_hand("allegro")
+    assert whole_hand_joints(allegro, problem[0].geom) == ()
+    np.testing.assert_array_equal(problem[0].hand.joint_lower, allegro.joint_lower)
