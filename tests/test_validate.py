@@ -297,6 +297,7 @@ def test_trace_runs_the_closing_whatever_the_record_interval():
         np.testing.assert_array_equal(a["obj_pos"][:, ::25], b["obj_pos"])
         np.testing.assert_array_equal(a["rot_deg"][:, ::25], b["rot_deg"])
         np.testing.assert_allclose(b["t"][1], 25 * PROTOCOL.timestep)
+        assert b["timestep"] == PROTOCOL.timestep
         # Same physics as the validator: its per-direction maxima over the check points.
         checks = cs + np.arange(1, PROTOCOL.n_checks + 1) * PROTOCOL.steps_per_check
         disp = np.linalg.norm(a["obj_pos"][:, checks], axis=-1).max(axis=1)

@@ -472,8 +472,9 @@ def trace_grasp(
     """Run grasp ``i`` of ``gs`` through the six tests on C MuJoCo, recording the object.
 
     Returns ``t`` (K,), ``obj_pos`` (6, K, 3) object displacement from its initial
-    position, ``rot_deg`` (6, K), ``closing_steps``, ``frames`` (if ``render(d)`` given:
-    called with the MjData at each record), ``scene``.
+    position, ``rot_deg`` (6, K), ``closing_steps`` and the ``timestep`` they take (the
+    protocol's 4 ms, or finer for a hand that needs it), ``frames`` (if ``render(d)``
+    given: called with the MjData at each record), ``scene``.
     """
     from ._mujoco import trace_grasp as _trace
 

@@ -321,5 +321,6 @@ def trace_grasp(
         obj_pos=np.array(rec_pos),
         rot_deg=np.array(rec_rot),
         closing_steps=p.closing_steps,
+        timestep=float(m.opt.timestep),
         frames=frames if render is not None else None,
     )
