@@ -30,10 +30,13 @@ OBJS = {"mustard": "ycb_006_mustard_bottle.obj", "can": "ycb_005_tomato_soup_can
         "toy_cylinder": "pb_toy_cylinder.obj", "toy_prism": "pb_toy_prism.obj"}
 
 
-def synthesize_and_validate(hand: str, obj_path: str, num: int, seed: int, **overrides):
+def synthesize_and_validate(hand: str, obj_path: str, num: int, seed: int,
+                            also_timestep: float | None = None, **overrides):
     """`SynthesisConfig(num, seed, batch_size=min(num, 128), **overrides)`, then the CLI's
     servo squeeze and C validation. Returns (synthesis result, labelled GraspSet,
-    synthesis seconds with compilation)."""
+    synthesis seconds with compilation). With ``also_timestep`` the same grasps are
+    squeezed and validated again at that timestep, and ``gs.extras["fine/success"]``
+    holds those labels."""
     from jaxgrasp import geometry, io, validate
     from jaxgrasp.synthesis import SynthesisConfig, synthesize
 
@@ -49,7 +52,14 @@ def synthesize_and_validate(hand: str, obj_path: str, num: int, seed: int, **ove
                      pregrasp_qpos=r["pregrasp_qpos"], grasp_qpos=r["grasp_qpos"],
                      squeeze_qpos=r["squeeze_qpos"], extras=extras,
                      meta={"settings": r["info"]["config"]})
-    gs = validate.validate_grasps(validate.servo_squeeze(gs), backend="mujoco", progress=False)
+    raw = gs
+    gs = validate.validate_grasps(validate.servo_squeeze(raw), backend="mujoco",
+                                  progress=False)
+    if also_timestep is not None:
+        p = validate.PROTOCOL.at_timestep(also_timestep)
+        fine = validate.validate_grasps(validate.servo_squeeze(raw, protocol=p),
+                                        backend="mujoco", progress=False, protocol=p)
+        gs.extras["fine/success"] = fine.extras["valid/success"]
     return r, gs, t_syn
 
 
@@ -62,6 +72,8 @@ def summary(gs, t_syn: float, hand=None) -> dict:
     out = dict(status_ok=int(ok.sum()), held_raw=float(held.mean()),
                held_ok=float(held[ok].mean()) if ok.any() else float("nan"),
                links=float(np.median(gs.extras["valid/contact_links"])), synth_s=t_syn)
+    if "fine/success" in gs.extras:
+        out["held_raw_fine"] = float(np.asarray(gs.extras["fine/success"], bool).mean())
     if hand is not None:
         from bench_synthesis import joint_entropy, pca_first_ratio
 
@@ -86,10 +98,11 @@ def print_pooled(rows: list[dict], key: str) -> None:
               f"held raw {100 * held:.1f}%{div}")
 
 
-def run_grid(pairs, seeds, key: str, arms, num: int, overrides, out: str) -> list[dict]:
+def run_grid(pairs, seeds, key: str, arms, num: int, overrides, out: str,
+             also_timestep: float | None = None) -> list[dict]:
     """Every hand:object pair x seed x arm (``overrides(arm)``: `SynthesisConfig`
     fields): one row each, printed as it finishes; then the pooled summary per arm and
-    the rows written to ``out``."""
+    the rows written to ``out``. ``also_timestep``: see `synthesize_and_validate`."""
     rows = []
     print(f"{'hand':12} {'object':11} {'seed':>4} {key:>5} {'ok':>4} {'held raw':>9} "
           f"{'held|ok':>8} {'links':>5} {'synth s':>8} {'PCA1':>5} {'H bits':>6}", flush=True)
@@ -98,14 +111,18 @@ def run_grid(pairs, seeds, key: str, arms, num: int, overrides, out: str) -> lis
         for seed in seeds:
             for arm in arms:
                 res, gs, t_syn = synthesize_and_validate(
-                    HANDS[h], os.path.join(OBJECTS, OBJS[o]), num, seed, **overrides(arm))
+                    HANDS[h], os.path.join(OBJECTS, OBJS[o]), num, seed,
+                    also_timestep=also_timestep, **overrides(arm))
                 r = summary(gs, t_syn, res["problem"].hand)
                 r.update(hand=h, object=o, seed=seed, num=num, **{key: arm})
                 rows.append(r)
                 print(f"{h:12} {o:11} {seed:4} {str(arm):>5} {r['status_ok']:4} "
                       f"{100 * r['held_raw']:8.1f}% {100 * r['held_ok']:7.1f}% "
                       f"{r['links']:5.0f} {r['synth_s']:8.0f} {r['pca1']:5.2f} "
-                      f"{r['entropy_bits']:6.2f}", flush=True)
+                      f"{r['entropy_bits']:6.2f}"
+                      + (f"  held raw at {also_timestep:g} s "
+                         f"{100 * r['held_raw_fine']:5.1f}%" if also_timestep else ""),
+                      flush=True)
     print_pooled(rows, key)
     write_json(out, rows)
     return rows

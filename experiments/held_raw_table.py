@@ -25,10 +25,14 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="*", default=[1])
     ap.add_argument("--hands", nargs="*", default=["allegro", "shadow"])
     ap.add_argument("--objects", nargs="*", default=list(OBJS))
+    ap.add_argument("--also-timestep", type=float, default=None,
+                    help="also squeeze and validate the same grasps at this timestep "
+                         "(e.g. 0.002)")
     ap.add_argument("--out", default=os.path.join(HERE, "results", "held_raw_table.json"))
     a = ap.parse_args()
     pairs = [f"{h}:{o}" for h in a.hands for o in a.objects]
-    rows = run_grid(pairs, a.seeds, "arm", ["defaults"], a.num, lambda _: {}, a.out)
+    rows = run_grid(pairs, a.seeds, "arm", ["defaults"], a.num, lambda _: {}, a.out,
+                    also_timestep=a.also_timestep)
     print(f"\n{'object':13}" + "".join(f" {h:>16}" for h in a.hands))
     for o in a.objects:
         cells = []
@@ -42,7 +46,10 @@ def main() -> None:
         sel = [r for r in rows if r["hand"] == h]
         n = sum(r["num"] for r in sel)
         print(f"pooled {h}: held raw {100 * sum(r['held_raw'] * r['num'] for r in sel) / n:.1f}% "
-              f"of {n}, status ok {sum(r['status_ok'] for r in sel)}")
+              f"of {n}, status ok {sum(r['status_ok'] for r in sel)}"
+              + (f"; at {a.also_timestep:g} s "
+                 f"{100 * sum(r['held_raw_fine'] * r['num'] for r in sel) / n:.1f}%"
+                 if a.also_timestep else ""))
 
 
 if __name__ == "__main__":

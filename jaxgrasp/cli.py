@@ -95,6 +95,7 @@ def _add_synthesize(sub: Any) -> None:
                         "folder grasps/ for several objects")
     p.add_argument("--validate", choices=["auto", "mujoco", "mjx", "none"], default="auto",
                    help="physics validation backend (auto: MJX on an accelerator, MuJoCo C on CPU)")
+    _add_timestep(p)
     p.add_argument("--settle-exit", action="store_true",
                    help="C validation: pass a direction once the grasp has come to rest "
                         "(0.4 s below 1 cm/s, under half the limits) instead of running "
@@ -119,6 +120,8 @@ def _add_synthesize(sub: Any) -> None:
 def _cmd_synthesize(args: argparse.Namespace) -> int:
     from .synthesis import SynthesisConfig
 
+    if _bad_timestep(args, "synthesize"):
+        return 2
     overrides = {
         k: v for k, v in dict(num=args.num, seed=args.seed, steps=args.steps,
                               polish_steps=args.polish_steps,
@@ -325,7 +328,8 @@ def _synthesize_one(args: argparse.Namespace, config, spec: str, out: str,
 
         t1 = time.time()
         grasps = validate.servo_squeeze(
-            grasps, convex_method="hull" if args.collision == "mesh" else args.collision)
+            grasps, protocol=_protocol(args),
+            convex_method="hull" if args.collision == "mesh" else args.collision)
         t_servo = time.time() - t1
     rows = [
         ("candidates", n),
@@ -350,7 +354,8 @@ def _synthesize_one(args: argparse.Namespace, config, spec: str, out: str,
         grasps = validate.validate_grasps(
             grasps, backend=backend, progress=not args.quiet, checkpoint=vpartial,
             settle_exit=args.settle_exit and backend == "mujoco",
-            convex_method="hull" if args.collision == "mesh" else args.collision)
+            convex_method="hull" if args.collision == "mesh" else args.collision,
+            protocol=_protocol(args))
         t_val = time.time() - t1
         ok = grasps.extras["valid/success"].astype(bool)
         rows.append((f"hold in physics ({backend})", int(ok.sum())))
@@ -450,6 +455,31 @@ def _table(rows: list[tuple[str, Any]], timing: list[tuple[str, float]]) -> str:
     return "\n".join(lines)
 
 
+def _add_timestep(p: Any) -> None:
+    p.add_argument("--timestep", type=float, default=0.004,
+                   help="physics timestep (s) of the validation: DexGraspBench's "
+                        "0.004, or 0.004 divided by a whole number, with as many more "
+                        "steps (same durations). Grasp verdicts of the Menagerie "
+                        "Allegro hand are not converged at 0.004 (at 0.002 and 0.001, "
+                        "which agree, more hold; see the README); a hand whose servos "
+                        "are not resolved at the chosen step gets a finer one")
+
+
+def _bad_timestep(args: argparse.Namespace, command: str) -> bool:
+    try:
+        _protocol(args)
+    except ValueError as e:
+        print(f"jaxgrasp {command}: error: --{e}", file=sys.stderr)
+        return True
+    return False
+
+
+def _protocol(args: argparse.Namespace) -> Any:
+    from .validate import PROTOCOL
+
+    return PROTOCOL.at_timestep(args.timestep)
+
+
 def _add_validate(sub: Any) -> None:
     p = sub.add_parser("validate", help="close and shake grasps from a file in physics",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -463,6 +493,7 @@ def _add_validate(sub: Any) -> None:
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted validation from <out>.partial.npz "
                         "(labels are kept there every 64 grasps while it runs)")
+    _add_timestep(p)
     p.add_argument("--settle-exit", action="store_true",
                    help="C backend: pass a direction once the grasp has come to rest "
                         "(0.4 s below 1 cm/s, under half the limits) instead of running "
@@ -471,6 +502,8 @@ def _add_validate(sub: Any) -> None:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
+    if _bad_timestep(args, "validate"):
+        return 2
     if args.settle_exit and args.backend != "mujoco":
         print("error: --settle-exit needs --backend mujoco", file=sys.stderr)
         return 2
@@ -544,7 +577,7 @@ def _validate_one(args: argparse.Namespace, file: str, out: str) -> int:
     _note_mjx_on_cpu(args.backend)
     grasps = validate.validate_grasps(grasps, backend=args.backend, progress=not args.quiet,
                                       convex_method=method, settle_exit=args.settle_exit,
-                                      checkpoint=partial)
+                                      checkpoint=partial, protocol=_protocol(args))
     ok = grasps.extras["valid/success"].astype(bool)
     io.save_grasps(out, grasps)
     if os.path.exists(partial):

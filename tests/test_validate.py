@@ -566,6 +566,32 @@ def test_cli_validates_files_and_folders(tmp_path, capsys):
     assert "--out is a folder" in capsys.readouterr().err
 
 
+def test_a_finer_timestep_keeps_the_protocols_durations(tmp_path, capsys):
+    """``--timestep`` divides DexGraspBench's 4 ms by a whole number and multiplies the
+    steps (same 0.4 s segments, 2 s test); the file records what ran; other values are
+    refused before any work."""
+    from jaxgrasp.cli import main as cli_main
+
+    p = PROTOCOL.at_timestep(0.001)
+    assert (p.timestep, p.steps_per_waypoint, p.steps_per_check) == (0.001, 40, 200)
+    assert p.closing_steps * p.timestep == pytest.approx(0.8)
+    assert p.test_steps * p.timestep == pytest.approx(2.0)
+    assert PROTOCOL.at_timestep(0.004) == PROTOCOL
+    for bad in (0.003, 0.0, -0.002, 0.008):
+        with pytest.raises(ValueError, match="divided by a whole number"):
+            PROTOCOL.at_timestep(bad)
+    f = str(tmp_path / "caged.npz")
+    save_grasps(f, jaw_grasps(0.035, 0.02, 0.01))
+    assert cli_main(["validate", f, "--timestep", "0.002", "--quiet"]) == 0
+    v = load_grasps(f)
+    assert v.extras["valid/success"].tolist() == [True]
+    assert v.meta["validation"]["protocol"]["timestep"] == 0.002
+    assert v.meta["validation"]["protocol"]["steps_per_check"] == 100
+    assert cli_main(["validate", f, "--timestep", "0.003", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--timestep must be 0.004 s divided by a whole number" in err
+
+
 def test_mjx_is_imported_without_the_warp_lines():
     """mujoco.mjx prints "Failed to import warp: ..." to stdout when the optional Warp
     backend is missing; jaxgrasp's import hides exactly those lines, keeps the rest."""

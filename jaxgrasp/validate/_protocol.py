@@ -6,7 +6,8 @@ thresholds (`Protocol`), so they differ only in the physics engine.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import math
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -52,6 +53,18 @@ class Protocol:
 
     def asdict(self) -> dict:
         return asdict(self)
+
+    def at_timestep(self, timestep: float) -> "Protocol":
+        """The same protocol (same durations) at ``timestep``: the protocol's own
+        divided by a whole number (2 ms: twice the steps per waypoint and check)."""
+        k = int(round(self.timestep / timestep)) if timestep > 0 else 0
+        if k < 1 or not math.isclose(self.timestep / k, timestep, rel_tol=1e-9):
+            raise ValueError(
+                f"timestep must be {self.timestep:g} s divided by a whole number (e.g. "
+                f"{self.timestep / 2:g}, {self.timestep / 4:g}), got {timestep!r}")
+        return replace(self, timestep=self.timestep / k,
+                       steps_per_waypoint=self.steps_per_waypoint * k,
+                       steps_per_check=self.steps_per_check * k)
 
 
 PROTOCOL = Protocol()

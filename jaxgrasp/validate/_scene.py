@@ -25,7 +25,6 @@ the object's pieces (recorded in ``substitutions``).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from dataclasses import dataclass, field
 
@@ -311,9 +310,7 @@ def build_scene(
             f"timestep {protocol.timestep:g} -> {dt:g} s, {k}x the steps (same "
             f"durations): at {protocol.timestep:g} s the hand's servos do not settle "
             "where they do at a quarter of it (`servo_timestep`)")
-        protocol = dataclasses.replace(
-            protocol, timestep=dt, steps_per_waypoint=protocol.steps_per_waypoint * k,
-            steps_per_check=protocol.steps_per_check * k)
+        protocol = protocol.at_timestep(dt)
 
     spec = mujoco.MjSpec()
     spec.modelname = "jaxgrasp_validation"

@@ -186,6 +186,7 @@ def servo_squeeze(
     forces: str = "measured",
     mu: float | None = None,
     squeeze_force: float | None = None,
+    protocol: Any = None,
 ) -> Any:
     """Return a copy of a `GraspSet` whose squeeze targets include the servo gap.
 
@@ -205,6 +206,8 @@ def servo_squeeze(
             squeeze (planned contacts) shifted by the servo correction.
         mu, squeeze_force: friction and mean normal force (N) of the measured squeeze
             (default: the file's synthesis settings, else 0.6 and 3.0).
+        protocol: the validation's `Protocol` (default DexGraspBench's), whose
+            approach is rolled out.
 
     Returns:
         A new `GraspSet`: ``squeeze_qpos`` changed (clipped to the joint limits),
@@ -271,7 +274,8 @@ def servo_squeeze(
         groups.setdefault((str(path), float(scale)), []).append(i)
     for (path, scale), idx in groups.items():
         scene = build_scene(gs.hand, path, scale, noslip_iterations=noslip_iterations,
-                            convex_method=convex_method)
+                            convex_method=convex_method,
+                            **({} if protocol is None else {"protocol": protocol}))
         m = scene.model
         d, dk = mujoco.MjData(m), mujoco.MjData(m)
         link_geoms = _link_geoms(scene)
