@@ -45,6 +45,12 @@ Deviations from DexGraspBench (measured in experiments/bench_validation.py and t
   alone closing at dt and dt / 4 must agree). Of the measured hands only the Robotiq
   2F-85 needs it (Menagerie v4 on the soup can: 0 of 16 grasps held at 4 ms, 13 at
   2 ms); the Allegro, Shadow and LEAP hands keep 4 ms. Listed in the substitutions.
+- Opt-in (``protocol=PROTOCOL.at_timestep(0.002)``, CLI ``--timestep 0.002``): the
+  whole protocol at a finer step, same durations. At 4 ms the Menagerie Allegro's
+  verdicts are not converged (held raw over the 11 shared meshes, same grasps: 77.8%
+  at 4 ms, 83.0% at 2 ms; on 256 of them 1 ms agrees with 2 ms to one grasp), while
+  the Shadow hand's do not move (61.1%, 61.2%); the default stays DexGraspBench's
+  4 ms so that numbers compare with BODex's.
 - Actuators that are ``mujoco.pid`` plugins (the Shadow DEX-EE's) are servos too:
   their control is the target length, their integral starts empty at the reset.
 - Opt-in (``settle_exit=True``, C backend, off by default): a direction also stops,
