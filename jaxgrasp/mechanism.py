@@ -35,6 +35,8 @@ squeezes) are the joints outside every group followed by one ``s`` per group;
 
 from __future__ import annotations
 
+import copy
+
 import functools
 import warnings
 from dataclasses import dataclass, field
@@ -190,7 +192,7 @@ def _free_motion_cached(source: str, joint_names: tuple[str, ...]) -> Mechanism 
 def _measure(hand, model) -> Mechanism | None:
     import mujoco
 
-    m = _copy_model(model)
+    m = copy.copy(model)  # MjModel's copy is deep
     m.opt.gravity[:] = 0.0
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     d = mujoco.MjData(m)
@@ -264,12 +266,6 @@ def _measure(hand, model) -> Mechanism | None:
     return Mechanism(jnp.asarray(np.stack(coefs), dt), jnp.asarray(s_grid, dt),
                      jnp.asarray(q_grid, dt), jnp.asarray(stiff, dt), tuple(groups),
                      tuple(acts))
-
-
-def _copy_model(model):
-    import copy
-
-    return copy.copy(model)
 
 
 def _give_up(hand, why: str) -> None:

@@ -25,6 +25,8 @@ the object's pieces (recorded in ``substitutions``).
 
 from __future__ import annotations
 
+import copy
+
 import functools
 from dataclasses import dataclass, field
 
@@ -66,7 +68,9 @@ class Scene:
         obj_body, mocap_id: object body id, wrist mocap index.
         hand_geoms, obj_geoms: collision geom ids of the hand and of the object.
         hand_bodies: body ids of the attached hand (for "links in contact").
-        substitutions: human-readable list of geom substitutions made (MJX only).
+        substitutions: human-readable list of what the scene changed from the hand,
+            the object and the protocol: MJX geom substitutions, simplified or
+            reduced object hulls, a finer timestep (`servo_timestep`).
         for_mjx: whether contacts are explicit hand-object pairs.
         pid: (nu,) bool, actuators that are ``mujoco.pid`` plugins (their control is
             the target actuator length).
@@ -198,7 +202,7 @@ def _free_close(model, dt: float, close_s: float = 0.4, hold_s: float = 0.4):
     closing every limited actuator from 10% to 90% of its control range."""
     mujoco = _mj()
 
-    m = _copy_model(model)
+    m = copy.copy(model)  # MjModel's copy is deep
     default = mujoco.MjModel.from_xml_string("<mujoco/>").opt
     for name in ("iterations", "ls_iterations", "tolerance", "ls_tolerance", "solver",
                  "jacobian", "enableflags"):  # the scene's solver, not the hand's own
@@ -222,12 +226,6 @@ def _free_close(model, dt: float, close_s: float = 0.4, hold_s: float = 0.4):
             forces.append(d.actuator_force.copy())
             qpos.append(d.qpos.copy())
     return np.array(forces), np.array(qpos)
-
-
-def _copy_model(model):
-    import copy
-
-    return copy.copy(model)
 
 
 def build_scene(
