@@ -13,6 +13,22 @@ more. For every pair, seed and shape: `SynthesisConfig` defaults otherwise, the 
 servo squeeze, C validation of every candidate; status ok, held raw, held among status
 ok, synthesis time, diversity. Default pairs: the Menagerie Shadow and LEAP hands (mesh
 fingertips) on five shared meshes. Writes experiments/results/ablation_hand_mesh.json.
+
+Measured (64 candidates, seed 1; held raw bounding -> hull, status ok in brackets; the
+same numbers at stop 33 and stop 35, the runs are deterministic):
+
+    Shadow  mustard 59.4 -> 76.6% (47 -> 54)   LEAP  mustard 73.4 -> 71.9% (48 -> 39)
+            can     82.8 -> 89.1% (45 -> 52)         can     79.7 -> 75.0% (46 -> 25)
+            random0 51.6 -> 57.8% (31 -> 38)         random0 43.8 -> 50.0% (29 -> 31)
+            cracker 35.9 -> 34.4% (44 -> 49)         cracker 37.5 -> 43.8% (26 -> 21)
+            mug     70.3 -> 75.0% (42 -> 55)         mug     79.7 -> 59.4% (40 -> 25)
+            pooled  60.0 -> 66.6% (209 -> 248)       pooled  62.8 -> 60.0% (189 -> 141)
+
+Synthesis per 64 candidates after compiling: Shadow 32-34 s -> 58-69 s, LEAP 69-73 s ->
+94-100 s. `experiments/whatif_physics.py` puts the bounding boxes into physics instead
+(Shadow + mustard: 38 -> 48 held of the same 64), which is the gain the hull recovers on
+the Shadow; on LEAP the hull's contacts more often end > 2 mm off the object (status ok
+189 -> 141), which was not resolved. Not the default.
 """
 
 from __future__ import annotations
