@@ -14,8 +14,8 @@ servo squeeze, C validation of every candidate; status ok, held raw, held among 
 ok, synthesis time, diversity. Default pairs: the Menagerie Shadow and LEAP hands (mesh
 fingertips) on five shared meshes. Writes experiments/results/ablation_hand_mesh.json.
 
-Measured (64 candidates, seed 1; held raw bounding -> hull, status ok in brackets; the
-same numbers at stop 33 and stop 35, the runs are deterministic):
+Measured (64 candidates, seed 1; held raw bounding -> hull, status ok in brackets;
+measured twice, when this script was written and again later, with the same numbers):
 
     Shadow  mustard 59.4 -> 76.6% (47 -> 54)   LEAP  mustard 73.4 -> 71.9% (48 -> 39)
             can     82.8 -> 89.1% (45 -> 52)         can     79.7 -> 75.0% (46 -> 25)
