@@ -196,9 +196,10 @@ class SynthesisConfig:
     object_collision: str | None = "hull"
     # Mesh links of the hand: "bounding" (the smallest bounding box/capsule/sphere) or
     # "hull" (a polytope around their convex hull, as MuJoCo collides them; see
-    # `jaxgrasp.collision.hand_geometry`). Measured, 128 candidates per row, servo
-    # squeeze: hull held Shadow grasps 71% / 42% (soup can / mustard) against 67% / 34%,
-    # but LEAP's 48% / 22% against 72% / 47% (64 per row): not a default yet.
+    # `jaxgrasp.collision.hand_geometry`). Measured by
+    # `experiments/ablation_hand_mesh.py` (5 meshes x 64 candidates, held raw): hull
+    # helps the Shadow (60.0 -> 66.6%) but not LEAP (62.8 -> 60.0%, status ok 189 ->
+    # 141) and costs 1.4-2x the time: not a default.
     hand_mesh: str = "bounding"
     n_object_points: int = 384  # object-into-hand samples (192 let more pre-grasps penetrate)
     table_height: float | None = None
