@@ -136,6 +136,9 @@ class SynthesisConfig:
     mu: float = 0.6  # friction used by the metric (the validation protocol's 0.6)
     # None: point contacts with friction, or soft fingers when there are < 3 contacts
     # (two point contacts can never resist a torque about the line between them).
+    # Soft fingers for every hand, as the protocol's condim 4 collides, held no more
+    # (65.0 -> 63.4% raw over five Allegro/Shadow/LEAP rows of 64,
+    # experiments/ablation_contact_model.py).
     contact_model: str | None = None
     # Adam's step scales (metres / radians per step). Halving them left most candidates
     # with contacts mm off the surface after 300 steps (allegro + soup can: 20% vs 27%
