@@ -16,9 +16,9 @@ Writes experiments/results/ablation_contact_model.json.
 Measured (64 candidates, seed 1; held raw point_friction -> soft_finger, status ok in
 brackets):
 
-    allegro mustard 79.7 -> 79.7% (56 -> 58)    allegro cracker 68.8 -> 54.7% (59 -> 57)
-    shadow  mustard 64.1 -> 60.9% (45 -> 43)    shadow  cracker 32.8 -> 46.9% (44 -> 43)
-    leap    mustard 79.7 -> 75.0% (36 -> 40)    pooled          65.0 -> 63.4% (240 -> 241)
+    allegro mustard 79.7 -> 79.7% (56 -> 58)   allegro cracker 68.8 -> 54.7% (59 -> 57)
+    shadow  mustard 64.1 -> 60.9% (45 -> 43)   shadow  cracker 32.8 -> 46.9% (44 -> 43)
+    leap    mustard 79.7 -> 75.0% (36 -> 40)   pooled  65.0 -> 63.4% (240 -> 241)
 
 No gain pooled; only the cracker-box rows move by more than one row's noise (+-7-9
 points at 64 candidates), by 14 points, one each way. Diversity the same. Point
