@@ -20,6 +20,20 @@ held rate of the status-ok grasps by quartile of: the exact need (worst push;
 `jaxgrasp.analysis.min_contact_forces`, exact cones), the smooth proxy the energy uses,
 the force-closure metric and the Ferrari-Canny epsilon. Prints tables and writes
 experiments/results/ablation_hold.json.
+
+Re-measured on the defaults of stop 35 (`--weights 0/0 0/3 --pairs allegro:mustard
+shadow:mustard leap:mustard allegro:cracker shadow:cracker`, 64 candidates, seed 1),
+held raw 0/0 -> 0/3 (status ok; held among status ok):
+
+    allegro mustard 79.7 -> 84.4% (56 -> 55; 85.7 -> 89.1%)
+    shadow  mustard 64.1 -> 64.1% (45 -> 36; 64.4 -> 75.0%)
+    leap    mustard 79.7 -> 79.7% (36 -> 27; 83.3 -> 88.9%)
+    allegro cracker 68.8 -> 65.6% (59 -> 47; 71.2 -> 78.7%)
+    shadow  cracker 32.8 -> 35.9% (44 -> 16; 34.1 -> 50.0%)
+    pooled          65.0 -> 65.9% (240 -> 181; 68.3 -> 80.1%)
+
+The term makes the status-ok grasps hold more often but lets fewer reach status ok;
+raw, it holds as many, at 6-60% more synthesis time (compilation included).
 """
 
 from __future__ import annotations

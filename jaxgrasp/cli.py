@@ -57,10 +57,11 @@ def _add_synthesize(sub: Any) -> None:
     p.add_argument("--hold", type=float, default=d.polish_weights.hold,
                    help="polish weight of the force the contacts need to hold the "
                         "validation's push through the centre of mass (N per N; "
-                        "jaxgrasp.metrics.need_to_hold). 3 held more grasps in physics "
-                        "(64 -> 68%% pooled over 7 Allegro/Shadow rows, "
-                        "experiments/ablation_hold.py) but cost 15-40%% more synthesis "
-                        "time and up to half the status-ok grasps; 0 (default): off")
+                        "jaxgrasp.metrics.need_to_hold). With 3 the status-ok grasps "
+                        "held more often in physics (68 -> 80%% over 5 Allegro/Shadow/"
+                        "LEAP rows, experiments/ablation_hold.py) but a quarter fewer "
+                        "were status ok, so as many candidates held (65.0 -> 65.9%%), "
+                        "at 6-60%% more synthesis time; 0 (default): off")
     p.add_argument("--batch-size", type=int, default=d.batch_size,
                    help="candidates per compiled chunk (bounds memory)")
     p.add_argument("--contacts", type=int, default=None,

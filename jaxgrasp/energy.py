@@ -97,8 +97,11 @@ class EnergyWeights:
     # 68.3% pooled, 6 of 7 rows up (Allegro + mustard 65.6 -> 73.4 and 68.8 -> 78.1%,
     # Shadow + can 76.6 -> 84.4%) but Shadow + mustard seed 2 45.3 -> 39.1%; status ok
     # 351 -> 290 (that row 42 -> 20: contacts held off the surface), synthesis time
-    # +15-40%. Search weight 3 as well was worse (Allegro + mustard 64.1%). Opt-in
-    # (``jaxgrasp synthesize --hold 3``), not a default.
+    # +15-40%. Search weight 3 as well was worse (Allegro + mustard 64.1%). Re-measured
+    # on later defaults (five Allegro/Shadow/LEAP rows on the mustard bottle and the
+    # cracker box): held raw 65.0 -> 65.9%, status ok 240 -> 181, held among status ok
+    # 68.3 -> 80.1%, synthesis +6-60%: it trades status-ok grasps for ones that hold.
+    # Opt-in (``jaxgrasp synthesize --hold 3``), not a default.
     hold: float = 0.0
     fc_cap: float = 0.05
 
