@@ -36,7 +36,6 @@ squeezes) are the joints outside every group followed by one ``s`` per group;
 from __future__ import annotations
 
 import copy
-
 import functools
 import warnings
 from dataclasses import dataclass, field

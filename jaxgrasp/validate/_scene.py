@@ -26,7 +26,6 @@ the object's pieces (recorded in ``substitutions``).
 from __future__ import annotations
 
 import copy
-
 import functools
 from dataclasses import dataclass, field
 
