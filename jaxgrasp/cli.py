@@ -54,6 +54,13 @@ def _add_synthesize(sub: Any) -> None:
                         "(78 degrees) lets contacts sit on the links' edges: it held more "
                         "Menagerie Shadow grasps than 0.5 (60 degrees; 54.8 -> 60.6%% of "
                         "1,024, Allegro 73.9 -> 74.6%%; experiments/ablation_pad_cos.py)")
+    p.add_argument("--contact-clearance", type=float, default=d.contact_clearance,
+                   help="keep only contact candidates that a sphere of this radius "
+                        "(m) can touch without meeting the rest of their link: drops "
+                        "points in recesses and beside primitives that stick out "
+                        "further, which cannot reach the object before their neighbour "
+                        "penetrates (experiments/ablation_clearance.py); default 0.02, "
+                        "0: keep all")
     p.add_argument("--hold", type=float, default=d.polish_weights.hold,
                    help="polish weight of the force the contacts need to hold the "
                         "validation's push through the centre of mass (N per N; "
@@ -86,7 +93,9 @@ def _add_synthesize(sub: Any) -> None:
     p.add_argument("--hand-mesh", choices=["bounding", "hull"], default=d.hand_mesh,
                    help="how the hand's mesh links are optimized: their bounding box/"
                         "capsule/sphere, or a 32-plane polytope around their convex hull "
-                        "(closer to what MuJoCo collides; better on Shadow, worse on LEAP)")
+                        "(closer to what MuJoCo collides; held 60.0 -> 65.0%% of 320 Shadow "
+                        "grasps, as many LEAP grasps, at 1.5-2.5x the synthesis time; "
+                        "experiments/ablation_clearance.py)")
     p.add_argument("--allow-open", action="store_true",
                    help="accept a mesh that is not watertight after repair. Implied with "
                         "--collision hull (the default), where the object is its convex "
@@ -127,7 +136,9 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         k: v for k, v in dict(num=args.num, seed=args.seed, steps=args.steps,
                               polish_steps=args.polish_steps,
                               batch_size=args.batch_size, n_contacts=args.contacts,
-                              mu=args.mu, pad_cos=args.pad_cos).items() if v is not None
+                              mu=args.mu, pad_cos=args.pad_cos,
+                              contact_clearance=args.contact_clearance).items()
+        if v is not None
     }
     overrides["palm_contact"] = args.palm_contact
     overrides["object_collision"] = None if args.collision == "mesh" else args.collision
@@ -146,7 +157,8 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         for field_name, flag in (("num", "--num"), ("seed", "--seed"), ("steps", "--steps"),
                                  ("polish_steps", "--polish-steps"), ("mu", "--mu"),
                                  ("batch_size", "--batch-size"), ("n_contacts", "--contacts"),
-                                 ("pad_cos", "--pad-cos")):
+                                 ("pad_cos", "--pad-cos"),
+                                 ("contact_clearance", "--contact-clearance")):
             msg = msg.replace(f"SynthesisConfig.{field_name} ", f"{flag} ")
         msg = msg.replace("None (one contact per finger)", "omitted (one contact per finger)")
         print(f"jaxgrasp synthesize: error: {msg}", file=sys.stderr)

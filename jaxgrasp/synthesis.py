@@ -133,6 +133,16 @@ class SynthesisConfig:
     # ok 35 -> 109). The candidates also face the palm's inner face, which keeps the
     # wide cone off the outer faces of the 2F-85's spring links.
     pad_cos: float = 0.2
+    # Candidates an object can reach: a sphere of this radius (m) touching a candidate
+    # from outside must clear the rest of its link (`contact_candidates`, step 6). 0.02
+    # drops 1/3 of the Allegro's and 1/2 of LEAP's unfiltered candidates (in recesses
+    # of their unions of primitives, or beside a primitive that sticks out further),
+    # 2 of the Shadow's 120. `experiments/ablation_clearance.py`, five meshes (mustard,
+    # can, random_000, cracker box, mug) x 64 candidates, seed 1, 0 -> 0.02: held raw
+    # LEAP 62.5 -> 64.7% (status ok 186 -> 244 of 320), Allegro 75.6 -> 76.9% (286 ->
+    # 292), Shadow 60.6 -> 60.0% (215 -> 221; its 2 candidates only re-seed the chaos);
+    # pooled 66.3 -> 67.2% of 960 (within noise), status ok 687 -> 757 (+10%).
+    contact_clearance: float = 0.02
     mu: float = 0.6  # friction used by the metric (the validation protocol's 0.6)
     # None: point contacts with friction, or soft fingers when there are < 3 contacts
     # (two point contacts can never resist a torque about the line between them).
@@ -202,7 +212,10 @@ class SynthesisConfig:
     # `jaxgrasp.collision.hand_geometry`). Measured by
     # `experiments/ablation_hand_mesh.py` (5 meshes x 64 candidates, held raw): hull
     # helps the Shadow (60.0 -> 66.6%) but not LEAP (62.8 -> 60.0%, status ok 189 ->
-    # 141) and costs 1.4-2x the time: not a default.
+    # 141) and costs 1.4-2x the time. With the clearance filter below (its
+    # ablation_clearance.py rows, bounding -> hull): Shadow 60.0 -> 65.0% (status ok
+    # 221 -> 243 of 320), LEAP 64.7 -> 64.7% (244 -> 203), synthesis 1.5-2.5x as
+    # long; pooled 62.3 -> 64.8% of 640, within noise for twice the time: not a default.
     hand_mesh: str = "bounding"
     n_object_points: int = 384  # object-into-hand samples (192 let more pre-grasps penetrate)
     table_height: float | None = None
@@ -290,7 +303,7 @@ class SynthesisConfig:
                     and np.isfinite(v) and v > 0):
                 raise bad(name, "a finite number > 0")
         for name in ("init_cone_deg", "init_joint_jitter", "pregrasp_distance",
-                     "init_roll_jitter_deg"):
+                     "init_roll_jitter_deg", "contact_clearance"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float, np.floating, np.integer))
                     and np.isfinite(v) and v >= 0):
@@ -389,7 +402,8 @@ def build_problem(
             hand, joint_lower=jnp.asarray(hand.joint_lower).at[idx].set(q0),
             joint_upper=jnp.asarray(hand.joint_upper).at[idx].set(q0))
     cands = _collision.contact_candidates(geom, hand, include_palm=config.palm_contact,
-                                          pad_cos=config.pad_cos)
+                                          pad_cos=config.pad_cos,
+                                          clearance=config.contact_clearance)
     hs = _collision.hand_surface_points(geom, config.n_hand_points_per_geom)
     cores = _collision.hand_core_points(geom, config.core_spacing)
     op, _ = _geometry.sample_surface(obj, config.n_object_points, seed=config.seed)

@@ -540,6 +540,65 @@ def test_contact_candidates(spec, mesh):
     assert facing[kind == "pad"].mean() >= 0.8, f"{spec}: pads facing the palm {facing.mean()}"
 
 
+def _clearance_oracle(spec, mesh, c, r):
+    """Per candidate: MuJoCo's distance (mj_geomDistance) from a sphere of radius r
+    touching the candidate from outside (centre p + r n, mid-range posture) to the
+    collision geoms of the candidate's link, i.e. its body and the bodies welded to it.
+    MuJoCo collides the real meshes, which lie inside jaxgrasp's bounding primitives
+    and hull polytopes, so a sphere clear of jaxgrasp's shapes is clear of MuJoCo's."""
+    from jaxgrasp.collision._candidates import _link_of
+
+    hand, geom = _loaded(spec, mesh)
+    s = mujoco.MjSpec.from_file(resolve_hand_spec(spec))
+    g = s.worldbody.add_geom()
+    g.type = mujoco.mjtGeom.mjGEOM_SPHERE
+    g.size = [r, 0, 0]
+    g.contype = g.conaffinity = 0
+    g.name = "jaxgrasp_probe"
+    m = s.compile()
+    d = mujoco.MjData(m)
+    probe = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "jaxgrasp_probe")
+    q = _q_mid(hand)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(m, d)
+    P, N = (np.asarray(a) for a in candidates_world(c, _fk(spec)(q)))
+    link = _link_of(hand)
+    # The probe is the world body's last geom: the hand's geoms after it shift by one.
+    ids = [g + (g >= probe) for g in geom.geom_ids]
+    body_of = {g: hand.body_names.index(m.body(m.geom_bodyid[g]).name) for g in ids}
+    out = np.empty(len(P))
+    for k, (p, n, b) in enumerate(zip(P, N, c.body)):
+        d.geom_xpos[probe] = p + r * n  # a world geom: mj_kinematics does not move it
+        out[k] = min(mujoco.mj_geomDistance(m, d, g, probe, 1.0, None)
+                     for g in ids if link[body_of[g]] == link[b])
+    return out
+
+
+@pytest.mark.parametrize("spec,mesh", [("allegro", "bounding"),
+                                       (MENAGERIE[0], "bounding"),
+                                       (MENAGERIE[2], "bounding"),
+                                       (MENAGERIE[2], "hull")])
+def test_contact_clearance_keeps_candidates_an_object_can_reach(spec, mesh):
+    """With clearance r, a sphere of radius r touching a kept candidate from outside
+    overlaps no geom of the candidate's link by more than 0.5 mm (MuJoCo measures); the
+    unfiltered candidates of these hands include some that fail this (so the filter
+    has work to do), and every finger keeps pad and tip candidates."""
+    _needs(spec)
+    hand, geom = _loaded(spec, mesh)
+    r, tol = 0.02, 5e-4
+    before = contact_candidates(geom, hand, n_per_link=8, pool=200)
+    after = contact_candidates(geom, hand, n_per_link=8, pool=200, clearance=r)
+    d_before = _clearance_oracle(spec, mesh, before, r)
+    d_after = _clearance_oracle(spec, mesh, after, r)
+    assert (d_before < -tol - 1e-3).sum() >= 3, f"{spec}: nothing to filter"
+    assert d_after.min() >= -tol - 1e-6, f"{spec}: blocked candidates {d_after.min()}"
+    kind, finger = np.array(after.kind), np.array(after.finger)
+    assert after.finger_names == before.finger_names
+    for f, name in enumerate(after.finger_names):
+        for k in ("pad", "tip"):
+            assert ((finger == f) & (kind == k)).any(), f"finger {name}: no {k}"
+
+
 @pytest.mark.parametrize("left", MENAGERIE_LEFT)
 def test_mirrored_hands_get_the_candidates_of_their_right_hands(left):
     """Nothing in candidate generation knows which hand it sees: the left Menagerie

@@ -556,6 +556,8 @@ def test_cli_object_lists_and_folders(tmp_path, capsys):
         (["--steps", "-1"], "--steps must be an integer >= 0"),
         (["--mu", "-0.5"], "--mu must be a finite number > 0"),
         (["--mu", "nan"], "--mu must be a finite number > 0"),
+        (["--contact-clearance", "-0.01"],
+         "--contact-clearance must be a finite number >= 0"),
         (["--contacts", "0"], "--contacts must be omitted (one contact per finger) or an "
                               "integer >= 1"),
     ],
@@ -579,6 +581,8 @@ def test_cli_bad_input_is_a_clear_error(argv, message, tmp_path, capsys):
         (dict(init_distance=(0.02, 0.0)), "init_distance must be a finite"),
         (dict(switch_prob=1.5), "switch_prob must be a probability"),
         (dict(pad_cos=1.0), r"pad_cos must be a cosine in \(-1, 1\)"),
+        (dict(contact_clearance=-0.01),
+         "contact_clearance must be a finite number >= 0"),
         (dict(squeeze_force=0.0), "squeeze_force must be a finite number > 0"),
         (dict(weights=EnergyWeights(fc=float("nan"))), r"weights must be finite .* fc=nan"),
     ],

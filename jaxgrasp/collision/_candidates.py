@@ -28,6 +28,14 @@ How the fingers and their closing side are found (nothing is per hand):
    towards the tip point.
 5. Optional palm candidates: palm surface points whose normal makes less than 45 degrees
    with the direction from p_palm to c (at the mid-range posture).
+6. With ``clearance`` r > 0, a pad or tip point is kept only where an object can touch
+   it: a sphere of radius r touching the point from outside (centre p + r n) must stay
+   clear of the rest of the point's link, to within 0.5 mm. Where links are unions of
+   primitives (LEAP's boxes around a mesh tip, the Allegro's tip sphere on its distal
+   box) many surface points sit in a recess or beside a primitive that sticks out
+   further; a contact there cannot reach the object before its neighbour penetrates,
+   and the optimizer ends in a stand-off between the contact and penetration terms. A
+   link none of whose points passes keeps them all.
 
 Pad, tip and palm points are thinned to `n_per_link` per link by farthest-point
 sampling. Normals are outward (out of the hand), in body frames.
@@ -47,7 +55,7 @@ import numpy as np
 from ..hand import HandModel
 from ..kinematics import forward_kinematics
 from ._geometry import HandGeometry
-from ._samples import body_pools, farthest_point_sampling
+from ._samples import _primitives, body_pools, body_sdf_np, farthest_point_sampling
 
 __all__ = [
     "ContactCandidates",
@@ -216,6 +224,7 @@ def contact_candidates(
     tip_cos: float = 0.5,
     palm_cos: float = 0.7,
     pool: int = 400,
+    clearance: float = 0.0,
 ) -> ContactCandidates:
     """Contact candidates on the pads and tips of each finger's distal links.
 
@@ -226,6 +235,8 @@ def contact_candidates(
         links_per_finger: how many links from the tip: 2 = distal and medial.
         pad_cos, tip_cos, palm_cos: cosines of the selection cones (module docstring).
         pool: dense samples per primitive that candidates are chosen from.
+        clearance: radius (m) of the sphere that must be able to touch a candidate
+            without meeting the rest of its link (step 6 above); 0 keeps every point.
 
     Returns:
         `ContactCandidates` in body frames, float64.
@@ -304,6 +315,17 @@ def contact_candidates(
 
     T0 = np.asarray(hand.T_root_body0)
     pts, nrm, body, finger, kind = [], [], [], [], []
+    prims = _primitives(geom)
+
+    def _clear(b: int, P: np.ndarray, N: np.ndarray) -> np.ndarray:
+        # Step 6: a sphere of radius `clearance` touching each point from outside
+        # overlaps no primitive of the point's link by more than 0.5 mm.
+        C = world(b, P + clearance * N)
+        d = np.full(len(P), np.inf)
+        for bb in {bb for _, bb, _, _ in pools if link[bb] == link[b]}:
+            xl = (C - T_mid[bb, :3, 3]) @ T_mid[bb, :3, :3]
+            d = np.minimum(d, body_sdf_np(geom, bb, xl, prims=prims))
+        return d >= clearance - 5e-4
 
     def add(b: int, p: np.ndarray, n: np.ndarray, f: int, k: list[str]) -> None:
         idx = farthest_point_sampling(p, n_per_link)
@@ -341,6 +363,10 @@ def contact_candidates(
                     t_b /= max(np.linalg.norm(t_b), 1e-12)
                     tip = N @ t_b >= tip_cos
                 sel = pad | tip
+                if clearance > 0:
+                    clear = _clear(b, P, N)
+                    if (sel & clear).any():
+                        sel &= clear
                 if sel.any():
                     labels = ["tip" if tip[i] else "pad" for i in np.flatnonzero(sel)]
                     add(b, P[sel], N[sel], fi, labels)
