@@ -28,7 +28,11 @@ Synthesis per 64 candidates after compiling: Shadow 32-34 s -> 58-69 s, LEAP 69-
 94-100 s. `experiments/whatif_physics.py` puts the bounding boxes into physics instead
 (Shadow + mustard: 38 -> 48 held of the same 64), which is the gain the hull recovers on
 the Shadow; on LEAP the hull's contacts more often end > 2 mm off the object (status ok
-189 -> 141), which was not resolved. Not the default.
+189 -> 141). Those rows are from before the clearance filter on contact candidates
+(`SynthesisConfig.contact_clearance`, now 0.02): with it, LEAP holds as many with the
+hull as with boxes (64.7% of 320 both) and the Shadow 60.0 -> 65.0%
+(`experiments/ablation_clearance.py`). Not the default: twice the synthesis time for a
+pooled gain within noise.
 """
 
 from __future__ import annotations
