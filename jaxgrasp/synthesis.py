@@ -135,9 +135,9 @@ class SynthesisConfig:
     pad_cos: float = 0.2
     # Candidates an object can reach: a sphere of this radius (m) touching a candidate
     # from outside must clear the rest of its link (`contact_candidates`, step 6). 0.02
-    # drops 1/3 of the Allegro's and 1/2 of LEAP's unfiltered candidates (in recesses
-    # of their unions of primitives, or beside a primitive that sticks out further),
-    # 2 of the Shadow's 120. `experiments/ablation_clearance.py`, five meshes (mustard,
+    # drops 1/3 of the Allegro's and LEAP's unfiltered candidates (1/2 of LEAP's with
+    # hand_mesh "hull"; in recesses of their unions of primitives, or beside a
+    # primitive that sticks out further), 1-2 of the Shadow's 120. `experiments/ablation_clearance.py`, five meshes (mustard,
     # can, random_000, cracker box, mug) x 64 candidates, seed 1, 0 -> 0.02: held raw
     # LEAP 62.5 -> 64.7% (status ok 186 -> 244 of 320), Allegro 75.6 -> 76.9% (286 ->
     # 292), Shadow 60.6 -> 60.0% (215 -> 221; its 2 candidates only re-seed the chaos);
