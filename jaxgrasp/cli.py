@@ -87,9 +87,15 @@ def _add_synthesize(sub: Any) -> None:
                         "draws it uniformly (experiments/ablation_init_roll.py)")
     p.add_argument("--mu", type=float, default=d.mu, help="friction coefficient for the metric")
     p.add_argument("--collision", choices=["hull", "coacd", "mesh"], default="hull",
-                   help="object shape a mesh is optimized against and validated with: its "
-                        "convex hull (how MuJoCo collides a mesh), a CoACD decomposition "
-                        "(needs pip install coacd), or the raw mesh (validated as its hull)")
+                   help="object shape a mesh is optimized against and validated with: "
+                        "its convex hull (how MuJoCo collides a mesh), a CoACD "
+                        "decomposition (DexGraspBench's collision; needs pip install "
+                        "coacd), or the raw mesh (validated as its hull). On five "
+                        "non-convex meshes, judged with CoACD pieces, hull-optimized "
+                        "grasps held more (Allegro 69.4%%, Shadow 58.1%%) than "
+                        "coacd-optimized ones (63.1%%, 45.9%%; "
+                        "experiments/ablation_collision.py); judge hull grasps with "
+                        "the pieces by `jaxgrasp validate FILE --collision coacd`")
     p.add_argument("--hand-mesh", choices=["bounding", "hull"], default=d.hand_mesh,
                    help="how the hand's mesh links are optimized: their bounding box/"
                         "capsule/sphere, or a 32-plane polytope around their convex hull "
@@ -511,6 +517,14 @@ def _add_validate(sub: Any) -> None:
                    help="C backend: pass a direction once the grasp has come to rest "
                         "(0.4 s below 1 cm/s, under half the limits) instead of running "
                         "the full 2 s; faster, not DexGraspBench's exact protocol")
+    p.add_argument("--collision", choices=["auto", "hull", "coacd"], default="auto",
+                   help="how physics collides a mesh object: auto = as the file was "
+                        "last validated, else as it was synthesized (its hull by "
+                        "default); or its convex hull; or a CoACD decomposition "
+                        "(DexGraspBench's; needs pip install coacd). The hull fills "
+                        "concavities: the same Allegro grasps of five non-convex "
+                        "meshes held 79.7%% with the hull, 69.4%% with CoACD pieces "
+                        "(experiments/ablation_collision.py)")
     p.add_argument("--quiet", action="store_true")
 
 
@@ -579,9 +593,9 @@ def _validate_one(args: argparse.Namespace, file: str, out: str) -> int:
 
     grasps = io.load_grasps(file)
     t0 = time.time()
-    # Validate with the collision shape the grasps were synthesized against.
-    settings = (grasps.meta or {}).get("settings") or {}
-    method = settings.get("object_collision") or "hull"
+    # By default with the collision shape the grasps were synthesized against.
+    method = (validate.collision_method(grasps) if args.collision == "auto"
+              else args.collision)
     partial = out + ".partial.npz"
     if os.path.exists(partial) and not args.resume:
         print(f"note: starting over; {partial} holds an interrupted validation "

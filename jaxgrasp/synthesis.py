@@ -205,7 +205,10 @@ class SynthesisConfig:
     penetration_margin: float = 0.0
     # Mesh objects are optimized against the shape physics collides with: "hull" (how
     # MuJoCo collides a mesh geom; the validation default) or "coacd" (convex
-    # decomposition, needs the coacd package); None: the raw mesh.
+    # decomposition, as DexGraspBench collides objects; needs the coacd package); None:
+    # the raw mesh. Measured (experiments/ablation_collision.py, five non-convex shared
+    # meshes x 64, all judged with CoACD pieces): hull-optimized grasps held 69.4%
+    # (Allegro) and 58.1% (Shadow), coacd-optimized ones 63.1% and 45.9%.
     object_collision: str | None = "hull"
     # Mesh links of the hand: "bounding" (the smallest bounding box/capsule/sphere) or
     # "hull" (a polytope around their convex hull, as MuJoCo collides them; see

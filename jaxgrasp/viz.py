@@ -190,15 +190,16 @@ def render_grasp_images(gs: Any, indices: Any, size: int = 320,
         raise ValueError(f"view must be one of {_VIEWS}, got {view!r}")
     import mujoco
 
-    from .validate import build_scene
+    from .validate import build_scene, collision_method
 
+    method = collision_method(gs)  # the object physics judged: as synthesis saw it
     images = []
     scenes: dict[tuple[str, float], Any] = {}
     renderer = None
     for i in indices:
         key = (str(gs.obj_path[i]), float(gs.obj_scale[i]))
         if key not in scenes:
-            scenes[key] = build_scene(gs.hand, key[0], key[1])
+            scenes[key] = build_scene(gs.hand, key[0], key[1], convex_method=method)
         scene = scenes[key]
         m = scene.model
         if renderer is None or renderer.model is not m:
@@ -336,7 +337,7 @@ def render_rollout(gs: Any, index: int, path: str, *, direction: str | None = No
         raise ValueError(f"grasp index must be an integer in [0, {n}), got {index!r}")
     import mujoco
 
-    from .validate import DIRECTION_NAMES, build_scene, make_plan
+    from .validate import DIRECTION_NAMES, build_scene, collision_method, make_plan
     from .validate._mujoco import trace_grasp
 
     if direction is not None and direction not in DIRECTION_NAMES:
@@ -344,7 +345,8 @@ def render_rollout(gs: Any, index: int, path: str, *, direction: str | None = No
     if video is not None:
         _check_video(video, fps)
     i = int(index)
-    scene = build_scene(gs.hand, str(gs.obj_path[i]), float(gs.obj_scale[i]))
+    scene = build_scene(gs.hand, str(gs.obj_path[i]), float(gs.obj_scale[i]),
+                        convex_method=collision_method(gs))
     m = scene.model
     sl = slice(i, i + 1)
     _fit_offscreen(m, size)

@@ -509,13 +509,113 @@ def test_convex_pieces_hull_and_primitives(prims, duck):
     assert np.all(
         hull.contains(v[::50]) | (np.abs(hull.nearest.signed_distance(v[::50])) < 1e-9)
     )
-    try:
-        import coacd  # noqa: F401
-    except ImportError:
-        with pytest.raises(G.ObjectError, match="pip install coacd"):
-            G.convex_pieces(duck, method="coacd")
     with pytest.raises(G.ObjectError, match="hull"):
         G.convex_pieces(duck, method="vhacd")
+
+
+def test_coacd_missing_says_how_to_install(duck, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "coacd", None)  # import coacd raises ImportError
+    with pytest.raises(G.ObjectError, match="pip install coacd"):
+        G.convex_pieces(duck, method="coacd", cache_dir=str(tmp_path))
+
+
+def test_coacd_pieces_follow_a_concave_mesh(tmp_path, monkeypatch):
+    """The CoACD decomposition of the torus (the test extras install coacd): convex,
+    closed pieces whose union is the mesh, not its hull (oracle: trimesh's containment
+    and volumes); cached by content (a second call does not run CoACD); and the
+    collision object built from them (what synthesis optimizes against with
+    ``object_collision="coacd"``) is outside the mesh in the torus's hole, where its
+    hull is inside. The validation scene collides one mesh geom per piece."""
+    coacd = pytest.importorskip("coacd")
+    import trimesh
+    from scipy.spatial import Delaunay
+
+    monkeypatch.setenv("JAXGRASP_CACHE", str(tmp_path))  # build_scene's default cache
+    cache = G.default_cache_dir()
+    assert cache == os.path.join(str(tmp_path), "sdf")
+    torus = G.load_object(shared("pb_torus"), cache_dir=cache, sdf_resolution=32,
+                          num_surface_points=256)
+    pieces = G.convex_pieces(torus, method="coacd", cache_dir=cache)
+    v, f = G.object_mesh(torus)
+    mesh = trimesh.Trimesh(v, f)
+    assert 3 <= len(pieces) <= 64
+    vols = []
+    for pv, pf in pieces:
+        tm = trimesh.Trimesh(pv, pf)
+        assert tm.is_watertight and tm.is_convex
+        vols.append(tm.volume)
+    # CoACD's pieces barely overlap: their volumes add up to the mesh's, well under the
+    # hull's (the torus's hole is 21% of its hull).
+    assert abs(sum(vols) / mesh.volume - 1.0) < 0.05
+    assert sum(vols) < 0.9 * mesh.convex_hull.volume
+    rng = np.random.default_rng(0)
+    x = rng.uniform(*mesh.bounds, size=(4000, 3))
+    inside = mesh.contains(x)
+    in_piece = np.zeros(len(x), bool)
+    for pv, _ in pieces:
+        in_piece |= Delaunay(pv).find_simplex(x) >= 0
+    assert inside.sum() > 500
+    assert (in_piece == inside).mean() > 0.97  # the union is the mesh, up to its facets
+    centre = mesh.bounds.mean(0)
+    assert not mesh.contains([centre])[0]
+    assert not any(Delaunay(pv).find_simplex(centre[None])[0] >= 0 for pv, _ in pieces)
+
+    # Cached by content: the second call reads the file (CoACD must not run).
+    def no_run(*a, **k):
+        raise AssertionError("CoACD ran although its result is cached")
+
+    monkeypatch.setattr(coacd, "run_coacd", no_run)
+    again = G.convex_pieces(torus, method="coacd", cache_dir=cache)
+    assert len(again) == len(pieces)
+    for (a, af), (b, bf) in zip(pieces, again):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(af, bf)
+
+    coll = G.collision_object(torus, "coacd", cache_dir=cache)
+    hull = G.collision_object(torus, "hull", cache_dir=cache)
+    tube = np.array([[0.0, 0.0, 0.5 * (centre[2] + mesh.bounds[1, 2])]])  # ring's core
+    assert mesh.contains(tube)[0]
+    d_c = np.asarray(G.object_sdf(coll, np.r_[centre[None], tube]))
+    d_h = np.asarray(G.object_sdf(hull, np.r_[centre[None], tube]))
+    assert d_c[0] > 0.01 and d_h[0] < -0.01  # the hole: outside the pieces, in the hull
+    assert d_c[1] < 0 and d_h[1] < 0
+
+    from jaxgrasp.validate import build_scene
+
+    scene = build_scene("allegro", shared("pb_torus"), convex_method="coacd")  # cached
+    assert len(scene.obj_geoms) == len(pieces)
+
+    # A grasp file remembers what it was synthesized against; validation follows it.
+    from jaxgrasp.io import GraspSet
+    from jaxgrasp.validate import collision_method, validate_grasps
+
+    q = np.r_[0.0, 0.0, -0.5, 1.0, 0.0, 0.0, 0.0, 0.02, 0.02][None]  # far from it
+    gs = GraspSet(hand="parallel_jaw", joint_names=("left_slide", "right_slide"),
+                  obj_path=shared("pb_torus"), obj_scale=1.0,
+                  obj_pose=np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+                  pregrasp_qpos=q, grasp_qpos=q, squeeze_qpos=q,
+                  meta={"settings": {"object_collision": "coacd"}})
+    assert collision_method(gs) == "coacd"
+    v = validate_grasps(gs, stop_at_first_failure=True)
+    assert v.meta["validation"]["convex_method"] == "coacd"
+    assert not v.extras["valid/success"][0]
+    plain = GraspSet(**{**gs.__dict__, "meta": {}})
+    assert collision_method(plain) == "hull"
+    # ``jaxgrasp validate``: the file's own shape by default, or the one asked for.
+    from jaxgrasp.cli import main as cli_main
+    from jaxgrasp.io import load_grasps, save_grasps
+
+    f = str(tmp_path / "far.npz")
+    save_grasps(f, gs)
+    for flag, method in ((), "coacd"), (("--collision", "hull"), "hull"), ((), "hull"):
+        assert cli_main(["validate", f, "--quiet", *flag]) == 0
+        labelled = load_grasps(f)
+        assert labelled.meta["validation"]["convex_method"] == method
+        assert collision_method(labelled) == method  # as last validated (show uses it)
+    odd = GraspSet(**{**gs.__dict__,
+                      "meta": {"settings": {"object_collision": "vhacd"}}})
+    with pytest.raises(ValueError, match="object_collision='vhacd'"):
+        collision_method(odd)
 
 
 @pytest.mark.parametrize("tol", [5e-4, 2e-3])

@@ -351,7 +351,11 @@ def _coacd_pieces(obj, v, f, cache_dir, threshold):
             "(or use method='hull')"
         ) from None
     cache = os.path.abspath(os.path.expanduser(cache_dir or default_cache_dir()))
-    key = _mesh.mesh_hash("coacd", obj.mesh_hash, float(threshold))
+    # Keyed by the processed mesh itself, not by how it was loaded: synthesis and the
+    # validation scene load the same file with different options (``allow_open``,
+    # grid size), and must share one decomposition instead of running CoACD twice.
+    v, f = np.ascontiguousarray(v, np.float64), np.ascontiguousarray(f, np.int64)
+    key = _mesh.mesh_hash("coacd", v.tobytes(), f.tobytes(), float(threshold))
     path = os.path.join(cache, f"coacd-{key}.npz")
     if os.path.exists(path):
         with np.load(path) as z:

@@ -57,9 +57,16 @@ Deviations from DexGraspBench (measured in experiments/bench_validation.py and t
   passed, once the scene has been at rest for 0.4 s with the object under half the
   limits (``valid/settled_s`` says when). This one can change a verdict in principle;
   on 1,824 measured directions it changed none (experiments/bench_validation.py).
-- Mesh objects collide through their convex hull by default (``convex_method="hull"``);
-  ``"coacd"`` gives DexGraspBench's convex decomposition when the optional package is
-  installed (it was not on the development machine).
+- Mesh objects collide through their convex hull by default, as synthesis optimized
+  them (``convex_method=None`` follows the grasp file, `collision_method`);
+  DexGraspBench collides a convex decomposition, which ``convex_method="coacd"`` builds
+  with CoACD (the optional ``coacd`` package; CLI ``jaxgrasp validate --collision
+  coacd``). On a convex
+  object the two agree; a non-convex one's hull fills its concavities (the mug's
+  handle, the torus's hole), where a grasp may rest on a surface the object does not
+  have: the Menagerie Allegro's default grasps of five non-convex shared meshes held
+  79.7% with the hull and 69.4% with CoACD pieces (experiments/ablation_collision.py).
+  Synthesizing against the pieces instead held fewer still (63.1%).
 - C backend: each convex piece is collided as the hull of a subset of its vertices
   within 0.5 mm of it (``build_scene(hull_tolerance=)``; ``None`` keeps all), listed in
   the substitutions. Scanned meshes carry hundreds of hull vertices on their rims and
@@ -108,6 +115,7 @@ __all__ = [
     "grasps_by_closing",
     "joint_targets_to_ctrl",
     "trace_grasp",
+    "collision_method",
     "SETTLE_SPEED",
     "SETTLE_TIME",
     "CheckpointMismatch",
@@ -173,7 +181,7 @@ def validate_grasps(
     progress: bool | Callable[[int, int], None] | None = None,
     protocol: Protocol = PROTOCOL,
     mjx_options: dict | None = None,
-    convex_method: str = "hull",
+    convex_method: str | None = None,
     checkpoint: str | os.PathLike | None = None,
 ) -> Any:
     """Validate every grasp of a `GraspSet` in physics; return a copy with labels.
@@ -200,7 +208,8 @@ def validate_grasps(
         progress: ``True`` for a text bar on stderr, or ``fn(done, total)``.
         protocol: protocol constants.
         mjx_options: MJX solver settings (see `jaxgrasp.validate._mjx.MJX_DEFAULTS`).
-        convex_method: mesh collision pieces, ``"hull"`` or ``"coacd"`` (`build_scene`).
+        convex_method: mesh collision pieces, ``"hull"`` or ``"coacd"`` (`build_scene`);
+            default: what the grasps were synthesized against (`collision_method`).
         checkpoint: optional ``.npz`` path: labels are written there (atomically) after
             each chunk of grasps, and a later call on the same grasps with the same
             settings validates only the grasps not yet done. One from other grasps or
@@ -215,6 +224,9 @@ def validate_grasps(
     """
     from ..io import GraspSet
 
+    if not isinstance(gs, GraspSet):
+        raise TypeError(f"validate_grasps takes a GraspSet, got {type(gs).__name__}")
+    convex_method = collision_method(gs) if convex_method is None else convex_method
     if backend not in BACKENDS:
         raise ValueError(
             f"unknown validation backend {backend!r}; use one of {BACKENDS}"
@@ -224,8 +236,6 @@ def validate_grasps(
             "settle_exit is an option of the C backend (backend='mujoco'); MJX runs "
             "every environment for the full test in one batch"
         )
-    if not isinstance(gs, GraspSet):
-        raise TypeError(f"validate_grasps takes a GraspSet, got {type(gs).__name__}")
     if batch_size is not None and (int(batch_size) != batch_size or batch_size < 1):
         raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
     N = len(gs)
@@ -369,6 +379,30 @@ def validate_grasps(
     )
 
 
+def collision_method(gs: Any) -> str:
+    """How physics collides the object of a grasp file: as it was last validated, else
+    as synthesis saw it.
+
+    ``meta["validation"]["convex_method"]`` of a validated file (``jaxgrasp validate
+    --collision coacd`` judges hull-optimized grasps with DexGraspBench's pieces), else
+    ``meta["settings"]["object_collision"]`` of a file written by ``jaxgrasp
+    synthesize`` (``"hull"`` or ``"coacd"``; the raw mesh, ``None``, is validated as its
+    hull, which is how MuJoCo collides a mesh geom); ``"hull"`` for files without
+    either.
+    `validate_grasps`, `servo_squeeze`, `trace_grasp` and `jaxgrasp.viz` default to it.
+    """
+    meta = getattr(gs, "meta", None) or {}
+    validated = (meta.get("validation") or {}).get("convex_method")
+    settings = meta.get("settings") or {}
+    method = validated or settings.get("object_collision") or "hull"
+    if method not in ("hull", "coacd"):
+        raise ValueError(
+            f"the grasp file's settings name object_collision={method!r}; expected "
+            "'hull' or 'coacd' (pass convex_method= to override)"
+        )
+    return method
+
+
 class CheckpointMismatch(ValueError):
     """A validation checkpoint was written for other grasps or settings."""
 
@@ -473,7 +507,7 @@ def trace_grasp(
     noslip_iterations: int = 2,
     render: Callable[[Any], Any] | None = None,
     protocol: Protocol = PROTOCOL,
-    convex_method: str = "hull",
+    convex_method: str | None = None,
 ) -> dict[str, Any]:
     """Run grasp ``i`` of ``gs`` through the six tests on C MuJoCo, recording the object.
 
@@ -484,6 +518,7 @@ def trace_grasp(
     """
     from ._mujoco import trace_grasp as _trace
 
+    convex_method = collision_method(gs) if convex_method is None else convex_method
     scene = build_scene(
         gs.hand,
         str(gs.obj_path[i]),

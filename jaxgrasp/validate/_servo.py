@@ -181,7 +181,7 @@ def servo_squeeze(
     gs: Any,
     *,
     iters: int = 2,
-    convex_method: str = "hull",
+    convex_method: str | None = None,
     noslip_iterations: int = 2,
     forces: str = "measured",
     mu: float | None = None,
@@ -195,7 +195,8 @@ def servo_squeeze(
             index (into ``load_hand(gs.hand).body_names``) of every contact.
         iters: rollout + correction rounds per grasp (2 closes the measured gaps to
             ~0.3 mm mean; each costs one 100-step approach).
-        convex_method, noslip_iterations: as for `validate_grasps` (the scene).
+        convex_method, noslip_iterations: as for `validate_grasps` (the scene; by
+            default the collision shape the grasps were synthesized against).
         forces: where the squeeze's force comes from. ``"measured"`` (default): after
             the corrected approach, the contact links' closest points to the object in
             MuJoCo (``mj_geomDistance``) are the contacts; the squeeze is the corrected
@@ -272,6 +273,10 @@ def servo_squeeze(
     groups: dict[tuple[str, float], list[int]] = {}
     for i, (path, scale) in enumerate(zip(gs.obj_path, gs.obj_scale)):
         groups.setdefault((str(path), float(scale)), []).append(i)
+    if convex_method is None:
+        from . import collision_method
+
+        convex_method = collision_method(gs)
     for (path, scale), idx in groups.items():
         scene = build_scene(gs.hand, path, scale, noslip_iterations=noslip_iterations,
                             convex_method=convex_method,
