@@ -31,12 +31,16 @@ OBJS = {"mustard": "ycb_006_mustard_bottle.obj", "can": "ycb_005_tomato_soup_can
 
 
 def synthesize_and_validate(hand: str, obj_path: str, num: int, seed: int,
-                            also_timestep: float | None = None, **overrides):
+                            also_timestep: float | None = None,
+                            also_collision: str | None = None, **overrides):
     """`SynthesisConfig(num, seed, batch_size=min(num, 128), **overrides)`, then the CLI's
     servo squeeze and C validation. Returns (synthesis result, labelled GraspSet,
     synthesis seconds with compilation). With ``also_timestep`` the same grasps are
     squeezed and validated again at that timestep, and ``gs.extras["fine/success"]``
-    holds those labels."""
+    holds those labels. With ``also_collision`` (``"hull"`` or ``"coacd"``) the same
+    squeezed grasps are validated again with the object collided that way
+    (``gs.extras["alt/success"]``): the verdict of an evaluator that collides the object
+    otherwise, e.g. DexGraspBench's convex decomposition."""
     from jaxgrasp import geometry, io, validate
     from jaxgrasp.synthesis import SynthesisConfig, synthesize
 
@@ -53,12 +57,20 @@ def synthesize_and_validate(hand: str, obj_path: str, num: int, seed: int,
                      squeeze_qpos=r["squeeze_qpos"], extras=extras,
                      meta={"settings": r["info"]["config"]})
     raw = gs
-    gs = validate.validate_grasps(validate.servo_squeeze(raw), backend="mujoco",
-                                  progress=False)
+    # Physics collides the object as synthesis saw it (the CLI's rule).
+    cm = cfg.object_collision or "hull"
+    squeezed = validate.servo_squeeze(raw, convex_method=cm)
+    gs = validate.validate_grasps(squeezed, backend="mujoco", progress=False,
+                                  convex_method=cm)
+    if also_collision is not None:
+        alt = validate.validate_grasps(squeezed, backend="mujoco", progress=False,
+                                       convex_method=also_collision)
+        gs.extras["alt/success"] = alt.extras["valid/success"]
     if also_timestep is not None:
         p = validate.PROTOCOL.at_timestep(also_timestep)
-        fine = validate.validate_grasps(validate.servo_squeeze(raw, protocol=p),
-                                        backend="mujoco", progress=False, protocol=p)
+        fine = validate.validate_grasps(
+            validate.servo_squeeze(raw, protocol=p, convex_method=cm),
+            backend="mujoco", progress=False, protocol=p, convex_method=cm)
         gs.extras["fine/success"] = fine.extras["valid/success"]
     return r, gs, t_syn
 
@@ -74,6 +86,8 @@ def summary(gs, t_syn: float, hand=None) -> dict:
                links=float(np.median(gs.extras["valid/contact_links"])), synth_s=t_syn)
     if "fine/success" in gs.extras:
         out["held_raw_fine"] = float(np.asarray(gs.extras["fine/success"], bool).mean())
+    if "alt/success" in gs.extras:
+        out["held_raw_alt"] = float(np.asarray(gs.extras["alt/success"], bool).mean())
     if hand is not None:
         from bench_synthesis import joint_entropy, pca_first_ratio
 
@@ -94,12 +108,16 @@ def print_pooled(rows: list[dict], key: str) -> None:
         if all("pca1" in r for r in sel):
             div = (f", mean PCA1 {np.nanmean([r['pca1'] for r in sel]):.3f}, mean entropy "
                    f"{np.nanmean([r['entropy_bits'] for r in sel]):.2f} bits")
+        if all("held_raw_alt" in r for r in sel):
+            alt = sum(r["held_raw_alt"] * r["num"] for r in sel) / n
+            div += f", held raw with the other collision {100 * alt:.1f}%"
         print(f"pooled {key}={value}: status ok {sum(r['status_ok'] for r in sel)} of {n}, "
               f"held raw {100 * held:.1f}%{div}")
 
 
 def run_grid(pairs, seeds, key: str, arms, num: int, overrides, out: str,
-             also_timestep: float | None = None) -> list[dict]:
+             also_timestep: float | None = None,
+             also_collision: str | None = None) -> list[dict]:
     """Every hand:object pair x seed x arm (``overrides(arm)``: `SynthesisConfig`
     fields): one row each, printed as it finishes; then the pooled summary per arm and
     the rows written to ``out``. ``also_timestep``: see `synthesize_and_validate`."""
@@ -112,7 +130,8 @@ def run_grid(pairs, seeds, key: str, arms, num: int, overrides, out: str,
             for arm in arms:
                 res, gs, t_syn = synthesize_and_validate(
                     HANDS[h], os.path.join(OBJECTS, OBJS[o]), num, seed,
-                    also_timestep=also_timestep, **overrides(arm))
+                    also_timestep=also_timestep, also_collision=also_collision,
+                    **overrides(arm))
                 r = summary(gs, t_syn, res["problem"].hand)
                 r.update(hand=h, object=o, seed=seed, num=num, **{key: arm})
                 rows.append(r)
@@ -121,7 +140,9 @@ def run_grid(pairs, seeds, key: str, arms, num: int, overrides, out: str,
                       f"{r['links']:5.0f} {r['synth_s']:8.0f} {r['pca1']:5.2f} "
                       f"{r['entropy_bits']:6.2f}"
                       + (f"  held raw at {also_timestep:g} s "
-                         f"{100 * r['held_raw_fine']:5.1f}%" if also_timestep else ""),
+                         f"{100 * r['held_raw_fine']:5.1f}%" if also_timestep else "")
+                      + (f"  held raw with {also_collision} "
+                         f"{100 * r['held_raw_alt']:5.1f}%" if also_collision else ""),
                       flush=True)
     print_pooled(rows, key)
     write_json(out, rows)

@@ -28,20 +28,28 @@ def main() -> None:
     ap.add_argument("--also-timestep", type=float, default=None,
                     help="also squeeze and validate the same grasps at this timestep "
                          "(e.g. 0.002)")
+    ap.add_argument("--also-collision", choices=["hull", "coacd"], default=None,
+                    help="also validate the same squeezed grasps with the object "
+                         "collided this way (coacd: DexGraspBench's convex "
+                         "decomposition; needs pip install coacd)")
     ap.add_argument("--out", default=os.path.join(HERE, "results", "held_raw_table.json"))
     a = ap.parse_args()
     pairs = [f"{h}:{o}" for h in a.hands for o in a.objects]
     rows = run_grid(pairs, a.seeds, "arm", ["defaults"], a.num, lambda _: {}, a.out,
-                    also_timestep=a.also_timestep)
-    print(f"\n{'object':13}" + "".join(f" {h:>16}" for h in a.hands))
+                    also_timestep=a.also_timestep, also_collision=a.also_collision)
+    print(f"\n{'object':13}" + "".join(f" {h:>28}" for h in a.hands))
     for o in a.objects:
         cells = []
         for h in a.hands:
             sel = [r for r in rows if r["hand"] == h and r["object"] == o]
             n = sum(r["num"] for r in sel)
             held = sum(r["held_raw"] * r["num"] for r in sel) / n
-            cells.append(f"{100 * held:6.1f}% ({sum(r['status_ok'] for r in sel):3d} ok)")
-        print(f"{o:13}" + "".join(f" {c:>16}" for c in cells))
+            cell = f"{100 * held:6.1f}% ({sum(r['status_ok'] for r in sel):3d} ok)"
+            if a.also_collision:
+                alt = sum(r["held_raw_alt"] * r["num"] for r in sel) / n
+                cell += f" {a.also_collision} {100 * alt:5.1f}%"
+            cells.append(cell)
+        print(f"{o:13}" + "".join(f" {c:>28}" for c in cells))
     for h in a.hands:
         sel = [r for r in rows if r["hand"] == h]
         n = sum(r["num"] for r in sel)
@@ -49,7 +57,10 @@ def main() -> None:
               f"of {n}, status ok {sum(r['status_ok'] for r in sel)}"
               + (f"; at {a.also_timestep:g} s "
                  f"{100 * sum(r['held_raw_fine'] * r['num'] for r in sel) / n:.1f}%"
-                 if a.also_timestep else ""))
+                 if a.also_timestep else "")
+              + (f"; with {a.also_collision} "
+                 f"{100 * sum(r['held_raw_alt'] * r['num'] for r in sel) / n:.1f}%"
+                 if a.also_collision else ""))
 
 
 if __name__ == "__main__":
