@@ -61,10 +61,9 @@ Deviations from DexGraspBench (measured in experiments/bench_validation.py and t
   them (``convex_method=None`` follows the grasp file, `collision_method`);
   DexGraspBench collides a convex decomposition, which ``convex_method="coacd"`` builds
   with CoACD (the optional ``coacd`` package; CLI ``jaxgrasp validate --collision
-  coacd``). On a convex
-  object the two agree; a non-convex one's hull fills its concavities (the mug's
-  handle, the torus's hole), where a grasp may rest on a surface the object does not
-  have: the Menagerie Allegro's default grasps of five non-convex shared meshes held
+  coacd``). On a convex object the two agree; a non-convex one's hull fills its
+  concavities (the mug's handle, the torus's hole), where a grasp may rest on a surface
+  the object does not have: the Menagerie Allegro's default grasps of five non-convex shared meshes held
   79.7% with the hull and 69.4% with CoACD pieces (experiments/ablation_collision.py).
   Synthesizing against the pieces instead held fewer still (63.1%).
 - C backend: each convex piece is collided as the hull of a subset of its vertices
@@ -209,7 +208,8 @@ def validate_grasps(
         protocol: protocol constants.
         mjx_options: MJX solver settings (see `jaxgrasp.validate._mjx.MJX_DEFAULTS`).
         convex_method: mesh collision pieces, ``"hull"`` or ``"coacd"`` (`build_scene`);
-            default: what the grasps were synthesized against (`collision_method`).
+            default: as the file was last validated, else as its grasps were
+            synthesized (`collision_method`).
         checkpoint: optional ``.npz`` path: labels are written there (atomically) after
             each chunk of grasps, and a later call on the same grasps with the same
             settings validates only the grasps not yet done. One from other grasps or
@@ -397,7 +397,7 @@ def collision_method(gs: Any) -> str:
     method = validated or settings.get("object_collision") or "hull"
     if method not in ("hull", "coacd"):
         raise ValueError(
-            f"the grasp file's settings name object_collision={method!r}; expected "
+            f"the grasp file's meta names object_collision={method!r}; expected "
             "'hull' or 'coacd' (pass convex_method= to override)"
         )
     return method
