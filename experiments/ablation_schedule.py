@@ -11,7 +11,8 @@ on C MuJoCo (`_rows.run_grid`). Issue 4 counts status-ok grasps per minute, issu
 held share of the raw candidates: a shorter schedule buys the first only if it keeps
 the second. Prints a table and writes experiments/results/ablation_schedule.json.
 
-Measured (64 candidates on each of the 11 shared meshes, seed 1; the 300+300 rows of
+Measured with 6 mm penetration cores (the default then; 64 candidates on each of the 11
+shared meshes, seed 1; the 300+300 rows of
 Shadow and LEAP are the README's held-raw table, same settings; synthesis seconds of
 the Allegro arms, run alone, without the first row's compilation):
 

@@ -164,6 +164,10 @@ class GraspProblem:
     # joints, joint-equality followers: `jaxgrasp.mechanism.Mechanism`; None when every
     # joint has one): synthesis keeps its postures on them.
     mechanism: Any = None
+    # The cores the final penetration check measures at (`jaxgrasp.collision.CoreSamples`;
+    # None: ``core_points``): denser than the optimizer's, so that a coarser optimizer
+    # sampling cannot loosen the reported depths and the "ok" status.
+    check_cores: Any = None
 
     def jit_view(self) -> "GraspProblem":
         """This problem with the object's file metadata stripped (`ObjectModel.jit_view`):

@@ -196,9 +196,17 @@ class SynthesisConfig:
     init_roll_jitter_deg: float = 30.0
     init_joint_jitter: float = 0.15  # rad
     n_hand_points_per_geom: int = 12
-    # Core points of the hand primitives (capsule axes, box cores), at most this far
-    # apart: penetration is measured there (see `jaxgrasp.collision.CoreSamples`).
-    core_spacing: float = 0.006
+    # Core points of the hand primitives (capsule axes, box cores and edges), at most this
+    # far apart: the optimizer measures penetration there (see
+    # `jaxgrasp.collision.CoreSamples`); the final check and the status always at
+    # <= `CHECK_CORE_SPACING`. 9 mm rather than 6: a third fewer points (Menagerie
+    # Allegro 1,427 -> 977, Shadow 1,579 -> 1,026, LEAP 4,530 -> 3,019), and as many
+    # grasps hold: `experiments/held_raw_table.py` (11 meshes x 64, seed 1), 6 -> 9 mm,
+    # held raw Allegro 80.8 -> 82.8%, Shadow 59.8 -> 60.5%, LEAP 67.9 -> 67.9%; status
+    # ok (both at the 6 mm check) 646 -> 598, 470 -> 442, 535 -> 501 of 704. Status-ok
+    # grasps per minute (`bench_synthesis.py`, Allegro, 256 on the soup can / mustard
+    # bottle): 192 / 209 -> 257 / 263 (wall 76 / 69 -> 55 / 54 s).
+    core_spacing: float = 0.009
     # Clearance asked of the hand in the penetration terms (negative: depth tolerated).
     # 0: a clearance also keeps each contact's own link off the surface (1 mm held
     # fewer grasps in physics).
@@ -409,6 +417,8 @@ def build_problem(
                                           clearance=config.contact_clearance)
     hs = _collision.hand_surface_points(geom, config.n_hand_points_per_geom)
     cores = _collision.hand_core_points(geom, config.core_spacing)
+    check_cores = (cores if config.core_spacing <= CHECK_CORE_SPACING
+                   else _collision.hand_core_points(geom, CHECK_CORE_SPACING))
     op, _ = _geometry.sample_surface(obj, config.n_object_points, seed=config.seed)
     K = config.n_contacts
     fingers = sorted({f for f in cands.finger if f >= 0})
@@ -448,6 +458,7 @@ def build_problem(
         com=(jnp.asarray(center_of_mass(obj)) if max(config.weights.hold, config.polish_weights.hold) > 0
              else None),
         mechanism=_mechanism.free_motion(hand),
+        check_cores=check_cores,
     )
     return problem, approach_frame(problem)
 
@@ -935,9 +946,14 @@ _TORSION = 0.02
 STATUS = ("ok", "not_force_closure", "penetration", "contact_far", "nonfinite")
 
 
+# Spacing (m) of the core points the final penetration check measures at, whatever the
+# optimizer's `SynthesisConfig.core_spacing` (finer spacings are used as they are).
+CHECK_CORE_SPACING = 0.006
+
+
 def _hand_object_penetration(problem, T_bodies, squared: bool = False):
     """(B,) deepest hand-object penetration (m, >= 0) at body poses ``T_bodies``: the
-    hand's surface and core samples in the object's SDF, and all of the object's stored
+    hand's surface and core samples (``problem.check_cores``) in the object's SDF, and all of the object's stored
     surface samples (2048 by default, not only the optimizer's subset: the optimizer can
     hide links between the points it sees) in the hand's primitives. ``squared``: also
     the sum of squared depths over all samples (B,) (smooth, for its gradient)."""
@@ -945,8 +961,13 @@ def _hand_object_penetration(problem, T_bodies, squared: bool = False):
     hb = jnp.take(T_bodies, jnp.asarray(problem.hand_point_body, jnp.int32), axis=1)
     hx = jnp.einsum("bmij,mj->bmi", hb[..., :3, :3], problem.hand_points) + hb[..., :3, 3]
     d_h = jax.nn.relu(-_geometry.object_sdf(problem.obj, hx))
-    cx = _points_world(T_bodies, problem.core_body, problem.core_points)
-    d_c = jax.nn.relu(problem.core_radius[None] - _geometry.object_sdf(problem.obj, cx))
+    cores = problem.check_cores
+    if cores is None:
+        cx = _points_world(T_bodies, problem.core_body, problem.core_points)
+        d_c = jax.nn.relu(problem.core_radius[None] - _geometry.object_sdf(problem.obj, cx))
+    else:
+        cx = _points_world(T_bodies, cores.body, cores.points)
+        d_c = jax.nn.relu(cores.radius[None] - _geometry.object_sdf(problem.obj, cx))
     dense = problem.obj.surface_points
     d_o = jax.nn.relu(-_collision.hand_sdf(problem.geom, T_bodies,
                                            jnp.broadcast_to(dense, (B, *dense.shape))))

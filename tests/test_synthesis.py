@@ -424,6 +424,41 @@ def test_pregrasp_is_moved_out_of_the_object(run):
     np.testing.assert_array_equal(run["pregrasp_qpos"][still, :7], g[still, :7])
 
 
+def test_final_penetration_check_does_not_depend_on_the_optimizer_cores(sphere, run):
+    """The reported depth (status "penetration", the pre-grasp retreat) is measured at
+    cores `CHECK_CORE_SPACING` apart whatever the optimizer's ``core_spacing``: a coarser
+    optimizer sampling cannot loosen it; a finer one is used as it is."""
+    from dataclasses import replace
+
+    from jaxgrasp.collision import hand_core_points
+    from jaxgrasp.synthesis import CHECK_CORE_SPACING, _hand_object_penetration
+
+    coarse, _ = build_problem("allegro", sphere, replace(CONFIG, core_spacing=0.03))
+    dense = hand_core_points(coarse.geom, CHECK_CORE_SPACING)
+    assert len(coarse.core_body) < len(dense) == len(coarse.check_cores)
+    fine, _ = build_problem("allegro", sphere, replace(CONFIG, core_spacing=0.004))
+    assert fine.check_cores is not None and fine.check_cores.body == fine.core_body
+    assert len(fine.core_body) > len(dense)
+    # The run's grasps pushed 2-10 mm toward the sphere's centre.
+    g = run["grasp_qpos"]
+    T = np.tile(np.eye(4), (len(g), 1, 1))
+    T[:, :3, :3] = np.asarray(jg.lie.quat_to_matrix(jnp.asarray(g[:, 3:7])))
+    c = np.asarray(coarse.obj.pose)[:3, 3]
+    toward = (c - g[:, :3]) / np.linalg.norm(c - g[:, :3], axis=-1, keepdims=True)
+    T[:, :3, 3] = g[:, :3] + np.linspace(0.002, 0.01, len(g))[:, None] * toward
+    Tb = jg.forward_kinematics(coarse.hand, jnp.asarray(g[:, 7:]), jnp.asarray(T))
+
+    def depth(prob):
+        return np.asarray(_hand_object_penetration(prob.jit_view(), Tb))
+
+    as_dense = replace(coarse, core_points=dense.points, core_radius=dense.radius,
+                       core_body=dense.body, check_cores=None)
+    np.testing.assert_allclose(depth(coarse), depth(as_dense), atol=1e-7)
+    # Measured at the optimizer's own 3 cm cores, the same poses would report less.
+    loose = depth(replace(coarse, check_cores=None))
+    assert np.all(loose <= depth(coarse) + 1e-9) and np.any(loose < depth(coarse) - 5e-4)
+
+
 def test_deterministic_and_no_recompile(sphere, run, traces_of):
     with traces_of("_run_block") as blocks, traces_of("_final_terms") as finals:
         again = synthesize("allegro", sphere, CONFIG, progress=False)
