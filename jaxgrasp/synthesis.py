@@ -953,21 +953,22 @@ CHECK_CORE_SPACING = 0.006
 
 def _hand_object_penetration(problem, T_bodies, squared: bool = False):
     """(B,) deepest hand-object penetration (m, >= 0) at body poses ``T_bodies``: the
-    hand's surface and core samples (``problem.check_cores``) in the object's SDF, and all of the object's stored
-    surface samples (2048 by default, not only the optimizer's subset: the optimizer can
-    hide links between the points it sees) in the hand's primitives. ``squared``: also
-    the sum of squared depths over all samples (B,) (smooth, for its gradient)."""
+    hand's surface and core samples (``problem.check_cores``) in the object's SDF, and
+    all of the object's stored surface samples (2048 by default, not only the
+    optimizer's subset: the optimizer can hide links between the points it sees) in the
+    hand's primitives. ``squared``: also the sum of squared depths over all samples (B,)
+    (smooth, for its gradient)."""
     B = T_bodies.shape[0]
     hb = jnp.take(T_bodies, jnp.asarray(problem.hand_point_body, jnp.int32), axis=1)
     hx = jnp.einsum("bmij,mj->bmi", hb[..., :3, :3], problem.hand_points) + hb[..., :3, 3]
     d_h = jax.nn.relu(-_geometry.object_sdf(problem.obj, hx))
-    cores = problem.check_cores
-    if cores is None:
-        cx = _points_world(T_bodies, problem.core_body, problem.core_points)
-        d_c = jax.nn.relu(problem.core_radius[None] - _geometry.object_sdf(problem.obj, cx))
+    c = problem.check_cores
+    if c is None:
+        body, points, radius = problem.core_body, problem.core_points, problem.core_radius
     else:
-        cx = _points_world(T_bodies, cores.body, cores.points)
-        d_c = jax.nn.relu(cores.radius[None] - _geometry.object_sdf(problem.obj, cx))
+        body, points, radius = c.body, c.points, c.radius
+    cx = _points_world(T_bodies, body, points)
+    d_c = jax.nn.relu(radius[None] - _geometry.object_sdf(problem.obj, cx))
     dense = problem.obj.surface_points
     d_o = jax.nn.relu(-_collision.hand_sdf(problem.geom, T_bodies,
                                            jnp.broadcast_to(dense, (B, *dense.shape))))
