@@ -964,7 +964,8 @@ def _hand_object_penetration(problem, T_bodies, squared: bool = False):
     d_h = jax.nn.relu(-_geometry.object_sdf(problem.obj, hx))
     c = problem.check_cores
     if c is None:
-        body, points, radius = problem.core_body, problem.core_points, problem.core_radius
+        body, points = problem.core_body, problem.core_points
+        radius = problem.core_radius
     else:
         body, points, radius = c.body, c.points, c.radius
     cx = _points_world(T_bodies, body, points)
