@@ -107,14 +107,15 @@ def _normal_sum(c, n, model):
     return jnp.sum(F * n)
 
 
-def _barrier_args(x, theta, cfg):
-    """(a_j, b_j^2) pairs of the cone blocks: block j is a_j > |b_j|, barrier log(a^2-b^2).
+def _blocks(x, theta, cfg):
+    """The cone blocks (a_j, b_j): block j is a_j > |b_j|, barrier log(a_j^2 - |b_j|^2).
 
-    point_friction: a = mu f_n - t, b = tangential force (Coulomb cone shifted by t);
-    soft_finger adds a = gamma (f_n - t), b = tau (torsion: |tau| / gamma <= f_n - t);
-    the virtual-wrench block is a = s, b = w;
-    frictionless blocks are half-lines f_n - t > 0, written as a = f_n - t, b = 0 (their
-    barrier log(a^2) = 2 log a counts twice, see ``_degree``).
+    Both are linear in x (no constant term): a (n_blocks,), b (n_blocks, 6), each b_j
+    zero-padded to 6 components. point_friction: a = mu f_n - t, b = tangential force
+    (Coulomb cone shifted by t); soft_finger adds a = gamma (f_n - t), b = tau (torsion:
+    |tau| / gamma <= f_n - t); the virtual-wrench block is a = s, b = w; frictionless
+    blocks are half-lines f_n - t > 0, written as a = f_n - t, b = 0 (their barrier
+    log(a^2) = 2 log a counts twice, see ``_degree``).
     """
     points, normals, mu, gamma = theta
     K = points.shape[0]
@@ -123,30 +124,33 @@ def _barrier_args(x, theta, cfg):
     center, L = _reference(points)
     F, tau = _forces(c, n, cfg.model)
     fn = jnp.sum(F * n, axis=-1)
-    ft = F - fn[:, None] * n
-    zero = jnp.zeros_like(fn)
+
+    def pad(v):
+        return jnp.pad(v, ((0, 0), (0, 6 - v.shape[-1])))
+
     if cfg.model == "frictionless":
-        a, b2 = [fn - t], [zero]
+        a, b = [fn - t], [jnp.zeros((K, 6), x.dtype)]
     else:
-        a, b2 = [mu * fn - t], [jnp.sum(ft * ft, axis=-1)]
+        a, b = [mu * fn - t], [pad(F - fn[:, None] * n)]
         if cfg.model == "soft_finger":
             a.append(gamma * (fn - t))
-            b2.append(tau * tau)
+            b.append(pad(tau[:, None]))
     w = _wrench(c, points, n, center, L, cfg.model)
     a.append(s[None])
-    b2.append(jnp.sum(w * w)[None])
-    return jnp.concatenate(a), jnp.concatenate(b2)
+    b.append(w[None])
+    return jnp.concatenate(a), jnp.concatenate(b)
+
+
+def _barrier_args(x, theta, cfg):
+    """(a_j, |b_j|^2) of the cone blocks (`_blocks`)."""
+    a, b = _blocks(x, theta, cfg)
+    return a, jnp.sum(b * b, axis=-1)
 
 
 def _degree(K, model):
     """Barrier parameter nu (sum of the blocks' degrees): duality gap is nu * eps."""
     per = {"frictionless": 1, "point_friction": 2, "soft_finger": 4}[model]
     return per * K + 2
-
-
-def _in_domain(x, theta, cfg):
-    a, b2 = _barrier_args(x, theta, cfg)
-    return jnp.all(a > 0.0) & jnp.all(a * a - b2 > 0.0)
 
 
 def _psi(x, theta, eps, cfg):
@@ -194,38 +198,137 @@ def _initial_point(theta, cfg):
     return jnp.concatenate([c.reshape(-1), jnp.stack([t, s]).astype(dtype)])
 
 
-def _newton_step(x, theta, eps, cfg):
-    """One damped (Nesterov) Newton step on psi restricted to a.x = 1.
+class _Reduced(NamedTuple):
+    """The inner problem of one grasp on the plane a_norm . x = 1, x = x0 + Z z
+    (`_reduced`): the blocks are affine in z, a = a0 + Az z, b = b0 + Mz z, and every
+    Newton step's gradient and Hessian are sums of these fixed maps scaled by the
+    step's slacks."""
 
-    The step length 1/(1+lambda), lambda the Newton decrement, keeps the iterate inside
-    the Dikin ellipsoid of the self-concordant barrier, hence strictly feasible, without
-    a line search (branch-free, fixed cost). A numerical guard keeps x if it would not be.
+    x0: jax.Array  # (n,) the initial point (on the plane)
+    Z: jax.Array  # (n, n - 1) orthonormal basis of the plane's directions
+    a0: jax.Array  # (nb,)
+    b0: jax.Array  # (nb, 6)
+    Az: jax.Array  # (nb, n - 1)
+    Mz: jax.Array  # (nb, 6, n - 1)
+    C: jax.Array  # (nb, n - 1, n - 1): 2 (Mz_j^T Mz_j - Az_j Az_j^T)
+    c_obj: jax.Array  # (n - 1,): the objective t - kappa s = c_obj . z + const
+
+
+def _plane_basis(a):
+    """(n, n - 1) orthonormal columns orthogonal to ``a`` (n,): the last n - 1 columns
+    of the Householder reflection taking ``a`` to a multiple of e_1."""
+    sign = jnp.where(a[0] >= 0.0, 1.0, -1.0).astype(a.dtype)
+    v = a.at[0].add(sign * jnp.sqrt(jnp.sum(a * a)))
+    Q = jnp.eye(a.shape[0], dtype=a.dtype) - 2.0 * jnp.outer(v, v) / jnp.sum(v * v)
+    return Q[:, 1:]
+
+
+def _reduced(theta, cfg, x0):
+    zero = jnp.zeros_like(x0)
+    A, M = jax.jacfwd(lambda y: _blocks(y, theta, cfg))(zero)  # exact: linear in x
+    Z = _plane_basis(_constraint_vector(x0, theta, cfg))
+    Az = A @ Z
+    Mz = M @ Z
+    C = 2.0 * (jnp.einsum("jdn,jdm->jnm", Mz, Mz) - Az[:, :, None] * Az[:, None, :])
+    c_obj = zero.at[-2].set(1.0).at[-1].set(-cfg.kappa) @ Z
+    return _Reduced(x0, Z, A @ x0, M @ x0, Az, Mz, C, c_obj)
+
+
+def _slacks(z, red):
+    """a (nb,), b (nb, 6) and q = a^2 - |b|^2 of the blocks at z."""
+    a = red.a0 + red.Az @ z
+    b = red.b0 + red.Mz @ z
+    return a, b, a * a - jnp.sum(b * b, axis=-1)
+
+
+def _newton_step(z, red, eps):
+    """One damped (Nesterov) Newton step on psi (`_psi`) on the plane a_norm . x = 1.
+
+    With q_j = a_j^2 - |b_j|^2 and r_j = grad q_j = 2 (a_j Az_j - Mz_j^T b_j):
+    grad psi = -c/eps - sum_j r_j / q_j and hess psi = sum_j C_j / q_j + r_j r_j^T /
+    q_j^2, exactly the derivatives of `_psi` on the plane, from the fixed maps of
+    `_reduced` (no autodiff per step), and the Newton system is (n-1) x (n-1) positive
+    definite (`_newton_solve`). The step length 1/(1+lambda), lambda the Newton
+    decrement, keeps the iterate inside the Dikin ellipsoid of the self-concordant
+    barrier, hence strictly feasible, without a line search (branch-free, fixed cost).
+    Where `_newton_solve` raised a pivot it solved with some H' >= H, and lambda^2 =
+    -g . dz = dz^T H' dz >= dz^T H dz still bounds the step's H-norm. A numerical guard
+    keeps z if it would not be strictly feasible.
     """
-    a = _constraint_vector(x, theta, cfg)
-    g = jax.grad(_psi)(x, theta, eps, cfg)
-    H = jax.hessian(_psi)(x, theta, eps, cfg)
-    dx, _ = _kkt_solve(H, a, -g)
-    lam = jnp.sqrt(jnp.maximum(dx @ (H @ dx), 0.0))
-    x_new = x + dx / (1.0 + lam)
-    ok = _in_domain(x_new, theta, cfg) & jnp.all(jnp.isfinite(x_new))
-    return jnp.where(ok, x_new, x)
+    a, b, q = _slacks(z, red)
+    r = 2.0 * (a[:, None] * red.Az - jnp.einsum("jdn,jd->jn", red.Mz, b))  # (nb, n-1)
+    g = -red.c_obj / eps - jnp.sum(r / q[:, None], axis=0)
+    H = (jnp.einsum("j,jnm->nm", 1.0 / q, red.C)
+         + jnp.einsum("jn,jm,j->nm", r, r, 1.0 / (q * q)))
+    dz = -_newton_solve(H, g)
+    lam = jnp.sqrt(jnp.maximum(-(g @ dz), 0.0))  # sqrt(dz^T H dz)
+    z_new = z + dz / (1.0 + lam)
+    a_new, _, q_new = _slacks(z_new, red)
+    ok = jnp.all(a_new > 0.0) & jnp.all(q_new > 0.0) & jnp.all(jnp.isfinite(z_new))
+    return jnp.where(ok, z_new, z)
+
+
+#: Smallest pivot of `_newton_solve`'s Cholesky, relative to the diagonal, in units of
+#: the dtype's epsilon (float32: 9.5e-7).
+_PIVOT_FLOOR = 8.0
+
+
+def _newton_solve(H, g):
+    """H^-1 g for the Newton system's H (m, m), positive definite in exact arithmetic.
+
+    An unrolled Cholesky of the Jacobi-scaled H, S = D H D with unit diagonal:
+    elementwise over the batch, no batched LAPACK call (that was half the metric's
+    time). Near the end of the path S can have eigenvalues below float32's resolution,
+    and a pivot can come out <= 0. A modified Cholesky (Gill and Murray's rule for a
+    unit diagonal) then takes pivot j as the largest of its computed value, the
+    squares of the column's entries below it, and ``_PIVOT_FLOOR`` epsilons: the
+    exact factor of S plus a small diagonal, with every |L_ij| <= 1, hence finite. For
+    a matrix that is positive definite in floating point nothing changes (there
+    L_ij^2 <= S_ii = 1 already). Measured on 4,000 random 4-contact grasps, float32
+    against the float64 metric: p99 error 1.3e-4 (the pivoted LU of the KKT system
+    before: 8e-5), sign agreement 99.95% (99.97%); pivots floored at float32's tiny
+    instead: 99.8%, p90 error 4.6e-5 against 5e-7.
+    """
+    m = H.shape[-1]
+    d = 1.0 / jnp.sqrt(jnp.maximum(jnp.diagonal(H), jnp.finfo(H.dtype).tiny))
+    S = H * d[:, None] * d[None, :]
+    floor = _PIVOT_FLOOR * jnp.finfo(H.dtype).eps
+    L = [[None] * m for _ in range(m)]
+    for j in range(m):
+        piv = S[j, j] - sum(L[j][k] * L[j][k] for k in range(j))
+        col = [S[i, j] - sum(L[i][k] * L[j][k] for k in range(j))
+               for i in range(j + 1, m)]
+        for c in col:
+            piv = jnp.maximum(piv, c * c)
+        L[j][j] = jnp.sqrt(jnp.maximum(piv, floor))
+        for i, c in zip(range(j + 1, m), col):
+            L[i][j] = c / L[j][j]
+    b = g * d
+    y = [None] * m
+    for i in range(m):
+        y[i] = (b[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i]
+    x = [None] * m
+    for i in reversed(range(m)):
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, m))) / L[i][i]
+    return d * jnp.stack(x)
 
 
 def _solve(theta, cfg):
     """Central-path point x(eps) by a fixed path-following schedule (no autodiff)."""
-    x = _initial_point(theta, cfg)
-    dtype = x.dtype
+    x0 = _initial_point(theta, cfg)
+    red = _reduced(theta, cfg, x0)
+    dtype = x0.dtype
     ratio = (cfg.eps / cfg.eps0) ** (1.0 / max(cfg.n_stages - 1, 1))
     epss = [cfg.eps0 * ratio**k for k in range(cfg.n_stages)]
     sched = [e for e in epss for _ in range(cfg.steps_per_stage)]
     sched += [cfg.eps] * cfg.n_final
     sched = jnp.asarray(sched, dtype)
 
-    def body(x, eps):
-        return _newton_step(x, theta, eps, cfg), None
+    def body(z, eps):
+        return _newton_step(z, red, eps), None
 
-    x, _ = jax.lax.scan(body, x, sched)
-    return x
+    z, _ = jax.lax.scan(body, jnp.zeros_like(red.c_obj), sched)
+    return x0 + red.Z @ z
 
 
 def _margin_from_x(x, theta, cfg):

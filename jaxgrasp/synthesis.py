@@ -238,8 +238,9 @@ class SynthesisConfig:
     # ~2 points); status ok about unchanged (Allegro -3%, Shadow +4%).
     weights: EnergyWeights = field(default_factory=lambda: EnergyWeights(fc=3000.0))
     # The inner barrier solve during optimization: fewer path-following stages than the
-    # metric's default (36 ms vs 106 ms per 256 grasps; the sign agrees with the full
-    # solve on ~98% of random grasps). Final values use the full solve.
+    # metric's default (14 ms vs 29 ms per 256 float32 grasps, value only; the sign
+    # agrees with the full solve on ~98% of random grasps). Final values use the full
+    # solve.
     metric_options: tuple[tuple[str, Any], ...] = (
         ("n_stages", 6), ("steps_per_stage", 2), ("n_final", 4))
     # Polish: after ``steps``, ``polish_steps`` more (no contact switching, fresh Adam at

@@ -184,6 +184,47 @@ def test_float32(rng, model):
     assert g.dtype == jnp.float32 and np.all(np.isfinite(g))
 
 
+def test_float32_on_many_grasps_matches_float64(rng):
+    """The float32 barrier solve (what synthesis runs) against float64 on 1,000 random
+    4-contact grasps, from well inside closure to far from it: a few grasps in the
+    handful of `test_float32` cannot show a solve that breaks down on 1 in 20. With
+    `_newton_solve`'s pivots floored at float32's tiny instead of 8 eps, the p90 error
+    measured 4.6e-5 (now 5e-7)."""
+    B, K = 1000, 4
+    p = rng.normal(size=(B, K, 3)) * 0.03
+    n = (-p / np.linalg.norm(p, axis=-1, keepdims=True)
+         + rng.uniform(0.0, 1.0, (B, 1, 1)) * rng.normal(size=(B, K, 3)))
+    m64 = np.asarray(jaxgrasp.force_closure_metric(p, n, 0.6))
+    m32 = np.asarray(jaxgrasp.force_closure_metric(p.astype(np.float32),
+                                                   n.astype(np.float32), 0.6))
+    assert 0.2 < np.mean(m64 > 0) < 0.8  # both verdicts well represented
+    err = np.abs(m32 - m64)
+    assert np.all(np.isfinite(m32))
+    assert np.quantile(err, 0.9) < 1e-5 and np.quantile(err, 0.99) < 1e-3
+    assert np.mean((m32 > 0) == (m64 > 0)) >= 0.995
+
+
+def test_newton_solve(rng):
+    """`_newton_solve`: the exact solve of a positive definite system in float64, and
+    a finite descent direction in float32 where H is singular to float32 (a rank-6
+    Gram matrix plus a 1e-9 ridge: condition ~1e10), where a plain Cholesky's pivots
+    underflow."""
+    from jaxgrasp.metrics import _newton_solve
+
+    m = 13
+    A = rng.normal(size=(20, m, m))
+    H = A @ np.swapaxes(A, -1, -2) + 0.5 * np.eye(m)
+    g = rng.normal(size=(20, m))
+    x = np.asarray(jax.vmap(_newton_solve)(H, g))
+    np.testing.assert_allclose(x, np.linalg.solve(H, g[..., None])[..., 0], rtol=1e-9,
+                               atol=1e-12)
+    U = rng.normal(size=(20, m, 6))
+    H32 = (U @ np.swapaxes(U, -1, -2) + 1e-9 * np.eye(m)).astype(np.float32)
+    x32 = np.asarray(jax.vmap(_newton_solve)(H32, g.astype(np.float32)))
+    assert x32.dtype == np.float32 and np.all(np.isfinite(x32))
+    assert np.all(np.sum(g * x32, axis=-1) > 0)  # -x32 descends along -g
+
+
 def test_onto_quality_sign():
     p = np.array([[0, 0, -1.0], [0, 0, 1.0], [0, 0, 0.5]])
     n = np.array([[0, 0, 1.0], [0, 0, -1.0], [0, 0, -1.0]])
