@@ -248,26 +248,21 @@ def _mixed_union_sdf_jvp(primals, tangents):
     G, H, F = h.shape[0], N.shape[0], N.shape[1]
     d_b = _union_distances(Rt[..., :G, :, :], x, h, r)
     d_h, arg = _hull_distances(Rt[..., G:, :, :], x, N, off)
-    d = jnp.concatenate([d_b, d_h], axis=-1)  # (..., P, G + H)
-    d_min = jnp.min(d, axis=-1)
-    sel = jnp.argmin(d, axis=-1)
-    M = jax.nn.one_hot(sel, G + H, dtype=d.dtype)  # (..., P, G + H)
-
-    def pick(a):  # (..., G + H, k) -> (..., P, k)
-        return jnp.einsum("...pg,...gk->...pk", M, a)
-
-    lead = Rt.shape[:-3]
-    Rt_s = pick(Rt.reshape(*lead, G + H, 12)).reshape(*M.shape[:-1], 3, 4)
-    dRt_s = pick(dRt.reshape(*lead, G + H, 12)).reshape(*M.shape[:-1], 3, 4)
+    d_min, sel = _nearest(jnp.concatenate([d_b, d_h], axis=-1))  # over G + H
+    Rt_s = _pick(Rt, sel)
+    dRt_s = _pick(dRt, sel)
     R_s, t_s = Rt_s[..., :3], Rt_s[..., 3]
     dR_s, dt_s = dRt_s[..., :3], dRt_s[..., 3]
     rel = x - t_s
     xl = _rt_apply(R_s, rel)  # R^T (x - t)
     dxl = _rt_apply(dR_s, rel) + _rt_apply(R_s, dx - dt_s)
-    # Box branch (sizes of hull rows are zero: their values are discarded below).
-    Mb = M[..., :G]
-    h_s, r_s = jnp.einsum("...pg,gk->...pk", Mb, h), jnp.einsum("...pg,g->...p", Mb, r)
-    dh_s, dr_s = jnp.einsum("...pg,gk->...pk", Mb, dh), jnp.einsum("...pg,g->...p", Mb, dr)
+    # Box branch (where a hull won, box 0's sizes stand in: that value is discarded).
+    if G:
+        bsel = jnp.minimum(sel, G - 1)
+        h_s, r_s, dh_s, dr_s = h[bsel], r[bsel], dh[bsel], dr[bsel]
+    else:
+        h_s = dh_s = jnp.zeros((*sel.shape, 3), x.dtype)
+        r_s = dr_s = jnp.zeros(sel.shape, x.dtype)
     _, tan_b = jax.jvp(_rounded_box_local, (xl, h_s, r_s), (dxl, dh_s, dr_s))
     # Hull branch: the attaining plane of the selected hull (index 0 where a box won).
     is_hull = sel >= G
@@ -318,14 +313,37 @@ def _union_distances(Rt: jax.Array, x: jax.Array, h: jax.Array, r: jax.Array) ->
     return outside + inside - _bcast(r, shape)
 
 
+def _nearest(d: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """min over the last axis and the first index attaining it (``jnp.argmin``'s), as
+    two plain min-reductions: XLA's CPU argmin (one value-and-index reduction) took 3x
+    the time of the minimum (Allegro, batch 1024 x 384 points x 21 primitives: 64 ms
+    against 21 ms). A NaN row selects the last index (in range)."""
+    d_min = jnp.min(d, axis=-1)
+    n = d.shape[-1]
+    iota = jax.lax.broadcasted_iota(jnp.int32, d.shape, d.ndim - 1)
+    first = jnp.min(jnp.where(d == d_min[..., None], iota, n - 1), axis=-1)
+    return d_min, first
+
+
+def _pick(Rt: jax.Array, sel: jax.Array) -> jax.Array:
+    """The poses (..., G, 3, 4) at the indices sel (..., P): (..., P, 3, 4), by a gather
+    along G (its transpose a scatter-add). Measured in the object-into-hand gradient
+    (batch 1024, 384 points, 21 primitives), with `_nearest`: 68 ms against 137 ms for
+    the one-hot products this replaced (173 ms with argmin)."""
+    flat = Rt.reshape(*Rt.shape[:-2], 12)
+    out = jnp.take_along_axis(flat, sel[..., None], axis=-2)
+    return out.reshape(*sel.shape, 3, 4)
+
+
 @jax.custom_jvp
 def _union_sdf(Rt: jax.Array, x: jax.Array, h: jax.Array, r: jax.Array) -> jax.Array:
     """min over G primitives (poses Rt (..., G, 3, 4), sizes h (G, 3), r (G,)) of the
     rounded-box SDF at points x (..., P, 3): (..., P).
 
-    Its derivative is that of the nearest primitive alone (custom JVP): autodiff of the
-    minimum carried a (..., P, G) mask and every primitive's local gradient through the
-    backward pass, the largest cost of the synthesis energy after the object SDF.
+    Its derivative is that of the nearest primitive alone (custom JVP, `_nearest` and
+    `_pick`): autodiff of the minimum carried a (..., P, G) mask and every primitive's
+    local gradient through the backward pass, the largest cost of the synthesis energy
+    after the object SDF.
     """
     return jnp.min(_union_distances(Rt, x, h, r), axis=-1)
 
@@ -334,28 +352,16 @@ def _union_sdf(Rt: jax.Array, x: jax.Array, h: jax.Array, r: jax.Array) -> jax.A
 def _union_sdf_jvp(primals, tangents):
     Rt, x, h, r = primals
     dRt, dx, dh, dr = tangents
-    d = _union_distances(Rt, x, h, r)
-    d_min = jnp.min(d, axis=-1)
-    # The nearest primitive of each point (first on ties), as a one-hot over G: what the
-    # derivative needs of it (pose, sizes, tangents) is picked by products, not gathers.
-    M = jax.nn.one_hot(jnp.argmin(d, axis=-1), d.shape[-1], dtype=d.dtype)  # (..., P, G)
-
-    def pick(a):  # (..., G, k) -> (..., P, k)
-        return jnp.einsum("...pg,...gk->...pk", M, a)
-
-    lead = Rt.shape[:-3]
-    Rt_s = pick(Rt.reshape(*lead, Rt.shape[-3], 12)).reshape(*M.shape[:-1], 3, 4)
-    dRt_s = pick(dRt.reshape(*lead, Rt.shape[-3], 12)).reshape(*M.shape[:-1], 3, 4)
-    h_s = jnp.einsum("...pg,gk->...pk", M, h)
-    r_s = jnp.einsum("...pg,g->...p", M, r)
-    dh_s = jnp.einsum("...pg,gk->...pk", M, dh)
-    dr_s = jnp.einsum("...pg,g->...p", M, dr)
+    d_min, sel = _nearest(_union_distances(Rt, x, h, r))
+    Rt_s = _pick(Rt, sel)
+    dRt_s = _pick(dRt, sel)
     R_s, t_s = Rt_s[..., :3], Rt_s[..., 3]
     dR_s, dt_s = dRt_s[..., :3], dRt_s[..., 3]
     rel = x - t_s
     xl_s = _rt_apply(R_s, rel)  # R^T (x - t)
     dxl_s = _rt_apply(dR_s, rel) + _rt_apply(R_s, dx - dt_s)
-    val, tan = jax.jvp(_rounded_box_local, (xl_s, h_s, r_s), (dxl_s, dh_s, dr_s))
+    val, tan = jax.jvp(_rounded_box_local, (xl_s, h[sel], r[sel]),
+                       (dxl_s, dh[sel], dr[sel]))
     return d_min, tan
 
 
