@@ -5,6 +5,7 @@ results keep their dtype.
 """
 
 import contextlib
+import gc
 import os
 
 # Before JAX creates its backend: the same XLA:CPU default as `import jaxgrasp` sets.
@@ -41,6 +42,41 @@ def _menagerie_env():
     if root is not None:
         os.environ["MENAGERIE_ROOT"] = os.path.abspath(root)
     yield
+
+
+def _memory_mappings() -> int | None:
+    """This process's memory mappings (lines of ``/proc/self/maps``; None off Linux)."""
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            return sum(1 for _ in f)
+    except OSError:
+        return None
+
+
+# XLA:CPU maps each compiled kernel's code, constants and data separately: one
+# `synthesize` call on new shapes adds ~6,500 mappings, and the executables stay mapped
+# while JAX's caches hold them. Linux refuses new mappings past ``vm.max_map_count``
+# (65,530 by default) and LLVM then aborts the process. One xdist worker of a full run
+# reached 58,700 here, and in the project's CI a worker crashed that way inside
+# test_synthesis. One module alone adds up to ~29,000 (test_synthesis, test_metrics), so
+# past 10,000 at a module's end the compiled programs go: a worker stays below ~40,000.
+# (With 0, clearing after every module, the whole suite passes too.)
+_CLEAR_ABOVE = int(os.environ.get("JAXGRASP_TESTS_CLEAR_MAPS_ABOVE", "10000"))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _bounded_memory_mappings():
+    """After each test module: past `_CLEAR_ABOVE` mappings, clear JAX's caches.
+
+    Only between modules, so that no test's "compiles once" assertion sees it: module
+    fixtures that warmed a cache are torn down first and set up again, warming it
+    again, wherever xdist sends a module's tests to a worker twice. Later modules
+    recompile what they need, mostly from the persistent compilation cache."""
+    yield
+    n = _memory_mappings()
+    if n is not None and n > _CLEAR_ABOVE:
+        jax.clear_caches()
+        gc.collect()
 
 
 @pytest.fixture
