@@ -108,6 +108,26 @@ def test_segment_distance_matches_dense_sampling(rng):
     np.testing.assert_allclose(d, d_np, atol=1e-12, err_msg="jax vs numpy closed form")
 
 
+@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+def test_segment_distance_gradient_matches_finite_differences(rng, dtype):
+    """The gradient holds the closest-point parameters fixed (Danskin); it must still be
+    the distance's derivative, interior and clamped closest points alike (random
+    segments mostly clamp at least one end)."""
+    P = rng.normal(size=(64, 4, 3)) * 0.05
+    f = jax.jit(lambda P: _segment_distance(P[:, 0], P[:, 1], P[:, 2], P[:, 3]))
+    g = np.asarray(jax.jit(jax.grad(lambda P: f(P).sum()))(jnp.asarray(P, dtype)))
+    assert g.dtype == dtype and np.all(np.isfinite(g))
+    h = 1e-6
+    fd = np.zeros_like(P)
+    for idx in np.ndindex(4, 3):
+        dP = np.zeros_like(P)
+        dP[(slice(None), *idx)] = h
+        fd[(slice(None), *idx)] = (np.asarray(f(jnp.asarray(P + dP)))
+                                   - np.asarray(f(jnp.asarray(P - dP)))) / (2 * h)
+    tol = 1e-6 if dtype == jnp.float64 else 2e-3
+    np.testing.assert_allclose(g, fd, atol=tol, err_msg="segment distance gradient")
+
+
 @pytest.mark.parametrize("kind,size", [("sphere", [0.02]), ("capsule", [0.01, 0.03]),
                                        ("box", [0.01, 0.02, 0.03])])
 def test_primitive_sdf_closed_forms(kind, size, rng):

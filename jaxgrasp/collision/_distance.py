@@ -29,6 +29,17 @@ def _safe_norm(v: jax.Array, axis: int = -1) -> jax.Array:
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, n2, 1.0)), 0.0)
 
 
+def _dot(u: Any, v: Any, xp: Any = jnp) -> Any:
+    """Dot product over the last axis; for JAX as explicit adds of the components (the
+    fusible form, as in `_safe_norm`)."""
+    if xp is np or u.shape[-1] > 4:
+        return (u * v).sum(-1)
+    out = u[..., 0] * v[..., 0]
+    for i in range(1, u.shape[-1]):
+        out = out + u[..., i] * v[..., i]
+    return out
+
+
 def _safe_div(a: Any, b: Any, xp: Any = jnp) -> Any:
     tiny = xp.finfo(xp.result_type(b)).tiny
     ok = xp.abs(b) > tiny
@@ -45,11 +56,11 @@ def _segment_distance(p1: Any, q1: Any, p2: Any, q2: Any, xp: Any = jnp) -> Any:
     which is a minimiser when the segments are parallel).
     """
     d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a = (d1 * d1).sum(-1)
-    e = (d2 * d2).sum(-1)
-    f = (d2 * r).sum(-1)
-    c = (d1 * r).sum(-1)
-    b = (d1 * d2).sum(-1)
+    a = _dot(d1, d1, xp)
+    e = _dot(d2, d2, xp)
+    f = _dot(d2, r, xp)
+    c = _dot(d1, r, xp)
+    b = _dot(d1, d2, xp)
     denom = a * e - b * b
     # Relative threshold: denom is ~ a e sin^2(angle); below this, treat as parallel.
     eps = 64 * xp.finfo(xp.result_type(denom)).eps
@@ -61,7 +72,14 @@ def _segment_distance(p1: Any, q1: Any, p2: Any, q2: Any, xp: Any = jnp) -> Any:
     s_hi = xp.clip(_safe_div(b - c, a, xp), 0.0, 1.0)
     s = xp.where(t < 0.0, s_lo, xp.where(t > 1.0, s_hi, s))
     t = xp.clip(t, 0.0, 1.0)
-    diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t[..., None])
     if xp is np:
+        diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t[..., None])
         return np.linalg.norm(diff, axis=-1)
+    # The distance is the minimum over (s, t) in the fixed square [0, 1]^2, so by
+    # Danskin's theorem its derivative in the endpoints is the partial derivative at the
+    # minimiser: s and t enter as constants, and the backward pass skips the clamps and
+    # branches above. Exact to first order wherever the distance is differentiable
+    # (unique closest points); second derivatives hold s and t fixed.
+    s, t = jax.lax.stop_gradient(s), jax.lax.stop_gradient(t)
+    diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t[..., None])
     return _safe_norm(diff)
