@@ -56,12 +56,12 @@ def _memory_mappings() -> int | None:
 # XLA:CPU maps each compiled kernel's code, constants and data separately: one
 # `synthesize` call on new shapes adds ~6,500 mappings, and the executables stay mapped
 # while JAX's caches hold them. Linux refuses new mappings past ``vm.max_map_count``
-# (65,530 by default) and LLVM then aborts the process. One xdist worker of a full run
-# reached 58,700 here, and in the project's CI a worker crashed that way inside
-# test_synthesis. One module alone adds up to ~29,000 (test_synthesis, test_metrics), so
-# past 10,000 at a module's end the compiled programs go: a full run's workers then
-# peaked at 41,700 and 20,000. (With 0, clearing after every module, the whole suite
-# passes too, peaking at 32,000.)
+# (65,530 by default), and the next compilation kills the process. One xdist worker of
+# a full run reached 58,700 here, and in the project's CI a worker died of a fatal
+# signal inside test_synthesis. One module alone adds up to ~29,000 (test_synthesis,
+# test_metrics), so past 10,000 at a module's end the compiled programs go: a full
+# run's workers then peaked at 41,700 and 20,000. (With 0, clearing after every
+# module, the whole suite passes too, peaking at 32,000.)
 _CLEAR_ABOVE = int(os.environ.get("JAXGRASP_TESTS_CLEAR_MAPS_ABOVE", "10000"))
 
 
